@@ -1,0 +1,1 @@
+"""shapeverse_warp.motion."""
