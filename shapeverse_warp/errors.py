@@ -1,0 +1,22 @@
+"""Errors users see. Each names the file, field and value at fault; the CLI prints them in one line."""
+
+
+class ShapeverseError(Exception):
+    """Base class of every error the package raises for bad input; the CLI exits non-zero on it."""
+
+
+class BodyError(ShapeverseError, ValueError):
+    """Bad body selection: β with NaN/inf, wrong length or out of range, unreachable height/mass,
+    unknown preset, malformed body-model file."""
+
+
+class MotionFormatError(ShapeverseError, ValueError):
+    """A motion file that cannot be read: ``MotionFormatError("walk.bvh line 12: channel ...")``."""
+
+
+class ConfigError(ShapeverseError, ValueError):
+    """A configuration value that is out of range or inconsistent."""
+
+
+class CheckpointError(ShapeverseError, ValueError):
+    """A checkpoint that does not match the run (observation size, action size) or is unreadable."""
