@@ -1,0 +1,5 @@
+import sys
+
+from shapeverse_warp.cli import main
+
+sys.exit(main())

@@ -1,0 +1,85 @@
+"""`shapeverse ...` / `python -m shapeverse_warp ...`: the command-line interface.
+
+Each subcommand lives in the module that owns it and exposes ``register(subparsers)``, which adds its
+parser and sets ``func`` (called with the parsed arguments, returns an exit code). Errors of type
+:class:`~shapeverse_warp.errors.ShapeverseError` print one line and exit 2; a traceback only with ``--debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from shapeverse_warp.errors import ShapeverseError
+
+# Modules that provide subcommands, in help order. A module that is absent is skipped, so the CLI works
+# while parts of the package are being built.
+SUBCOMMAND_MODULES = (
+    "shapeverse_warp.body.cli",
+    "shapeverse_warp.motion.cli",
+)
+
+
+def _info(args) -> int:
+    import importlib.metadata as md
+
+    import warp as wp
+
+    def version(dist):
+        try:
+            return md.version(dist)
+        except md.PackageNotFoundError:
+            return "not installed"
+
+    print("shapeverse_warp", version("shapeverse_warp"))
+    for dist in ("warp-lang", "newton", "mujoco", "mujoco-warp", "torch", "usd-core", "anny", "hydra-core"):
+        print(f"{dist:12s} {version(dist)}")
+    wp.config.quiet = True
+    wp.init()
+    devices = [str(d) for d in wp.get_devices()]
+    print("warp devices", ", ".join(devices))
+    print("kernel cache", wp.config.kernel_cache_dir)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="shapeverse", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    info = sub.add_parser("info", help="versions, Warp devices and the kernel cache location")
+    info.set_defaults(func=_info)
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except ShapeverseError as exc:
+        if args.debug or os.environ.get("SHAPEVERSE_DEBUG"):
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
