@@ -1,1 +1,32 @@
-"""shapeverse_warp.io."""
+"""shapeverse_warp.io: USD export of rollouts, preview PNGs, and the exporters envs record into.
+
+Heavy imports (pxr, matplotlib) happen inside the functions, so importing this package is cheap.
+"""
+
+from shapeverse_warp.io.atomic import ExportError
+from shapeverse_warp.io.exporters import Exporter, NullExporter, UsdExporter
+from shapeverse_warp.io.rollout import Rollout
+
+__all__ = [
+    "ExportError",
+    "Exporter",
+    "NullExporter",
+    "Rollout",
+    "UsdExporter",
+    "read_stage_summary",
+    "read_usd_capsules",
+    "write_preview_png",
+    "write_usd",
+]
+
+
+def __getattr__(name):
+    if name in ("write_usd", "read_stage_summary", "read_usd_capsules"):
+        from shapeverse_warp.io import usd
+
+        return getattr(usd, name)
+    if name == "write_preview_png":
+        from shapeverse_warp.io.preview import write_preview_png
+
+        return write_preview_png
+    raise AttributeError(f"module 'shapeverse_warp.io' has no attribute {name!r}")

@@ -1,0 +1,180 @@
+"""Preview PNG of a rollout: a filmstrip of a few frames, every character, seen from the side.
+
+Side view: orthographic projection on the x-z plane (the camera looks along +Y, the characters face +X,
+to the right of the picture). The orthographic projection of a capsule is exactly a stadium (the
+projected segment swept by a disc of the capsule's radius), drawn to scale in metres with equal aspect.
+Characters stand side by side along x (``layout="side_by_side"``, a constant shift per character, as in
+the USD stage's +Y offset but along the picture's horizontal) or on top of each other
+(``layout="overlay"``); a legend names them in the colours of the USD stage.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from shapeverse_warp.io.atomic import ExportError, atomic_output
+from shapeverse_warp.io.rollout import Rollout
+from shapeverse_warp.io.usd import CapsuleSegments, capsule_segments, read_usd_capsules
+
+_ARC_POINTS = 10
+
+
+def stadium_polygon(a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
+    """Outline of the 2-D stadium around segment a-b (points (2,)) with ``radius`` [m], shape (P, 2)."""
+    d = b - a
+    angle = np.arctan2(d[1], d[0]) if np.hypot(d[0], d[1]) > 1e-12 else 0.0
+    arc = np.linspace(-0.5 * np.pi, 0.5 * np.pi, _ARC_POINTS)
+    cap_b = b + radius * np.stack((np.cos(angle + arc), np.sin(angle + arc)), axis=-1)
+    cap_a = a + radius * np.stack((np.cos(angle + np.pi + arc), np.sin(angle + np.pi + arc)), axis=-1)
+    return np.concatenate((cap_b, cap_a))
+
+
+def _pick_frames(frame_count: int, count: int) -> np.ndarray:
+    count = max(1, min(int(count), frame_count))
+    return np.unique(np.round(np.linspace(0, frame_count - 1, count)).astype(np.int64))
+
+
+def write_preview_png(
+    source: Rollout | CapsuleSegments | str | os.PathLike,
+    path,
+    frames: int | list[int] = 6,
+    *,
+    layout: str = "side_by_side",
+    gap_m: float = 0.3,
+    ghost: bool = True,
+    dpi: int = 110,
+    title: str | None = None,
+    names=None,
+) -> Path:
+    """Draw a filmstrip PNG of a rollout (or of a USD stage written by ``write_usd``).
+
+    Args:
+        source: a :class:`Rollout`, precomputed :class:`CapsuleSegments`, or the path of a USD stage
+            (transforms are then read back from the file with pxr).
+        path: output PNG; parent folders are created; written to a temp name, then renamed.
+        frames: number of panels (frames spread evenly over the rollout) or explicit frame indices.
+        layout: ``"side_by_side"`` (characters shifted along x by their width plus ``gap_m``) or
+            ``"overlay"`` (drawn where they are).
+        gap_m: gap between side-by-side characters [m].
+        ghost: draw the reference ghosts (dashed outlines) when the source has them.
+        dpi: resolution.
+        title: figure title (default: character count and frame rate).
+        names: legend names per character (default: the rollout's or the stage's names).
+
+    Returns:
+        The written path.
+    """
+    # A Figure with an Agg canvas, never pyplot: no global backend state, safe in any process.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch, Polygon
+
+    if layout not in ("side_by_side", "overlay"):
+        raise ExportError(f"{path}: layout {layout!r} must be 'side_by_side' or 'overlay'")
+    if isinstance(source, CapsuleSegments):
+        segments = source
+    else:
+        if isinstance(source, Rollout):
+            frame_count = source.frame_count
+        else:
+            from shapeverse_warp.io.usd import read_stage_summary
+
+            info = read_stage_summary(source)
+            frame_count = int(info["end_time_code"] - info["start_time_code"]) + 1
+        picked = _pick_frames(frame_count, frames) if np.isscalar(frames) else np.asarray(frames, np.int64)
+        if picked.min() < 0 or picked.max() >= frame_count:
+            raise ExportError(f"{path}: frames {picked.tolist()} outside 0..{frame_count - 1}")
+        if isinstance(source, Rollout):
+            segments = capsule_segments(source, picked, names=names)
+        else:
+            segments = read_usd_capsules(source, picked)
+    if names is not None:
+        segments.names = list(names)
+    ends = segments.endpoints[..., [0, 2]]  # (F, N, B, 2, 2): x, z
+    depth = segments.endpoints[..., 1].mean(axis=-1)  # (F, N, B): y, larger = farther from the camera
+    radius = segments.radius
+    frame_total, character_count = ends.shape[:2]
+    if not np.all(np.isfinite(ends)):
+        raise ExportError(f"{path}: capsule positions are not finite")
+
+    # Per-character horizontal shift: constant over the panels so relative progress stays visible.
+    lo = (ends[..., 0].min(axis=(2, 3)) - radius.max(axis=1)[None]).min(axis=0)  # (N,) relative extents
+    hi = (ends[..., 0].max(axis=(2, 3)) + radius.max(axis=1)[None]).max(axis=0)
+    root_x = ends[:, :, 0, :, 0].mean(axis=(0, 2))  # mean pelvis x per character
+    shift = np.zeros(character_count)
+    if layout == "side_by_side":
+        width = np.max((hi - root_x)[None] - (lo - root_x)[None]) if character_count else 1.0
+        width = min(width, 2.5)  # a long walk must not push characters apart indefinitely
+        shift = np.arange(character_count) * (width + gap_m) - root_x
+    z_top = float(np.max(ends[..., 1]) + radius.max()) + 0.1
+    z_bottom = min(-0.05, float(np.min(ends[..., 1]) - radius.max()) - 0.05)
+
+    panel_x = []
+    for f in range(frame_total):
+        xs = ends[f, :, :, :, 0] + shift[:, None, None]
+        r = radius[:, :, None]
+        panel_x.append((float((xs - r).min()), float((xs + r).max())))
+    span = max(x1 - x0 for x0, x1 in panel_x) + 0.3
+    panel_h = z_top - z_bottom
+    fig_w = max(4.0, frame_total * 2.2 * span / panel_h + 0.5)
+    fig = Figure(figsize=(min(fig_w, 24.0), 3.6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, frame_total, squeeze=False)
+    for f, ax in enumerate(axes[0]):
+        x0, x1 = panel_x[f]
+        mid = 0.5 * (x0 + x1)
+        order = np.dstack(np.unravel_index(np.argsort(-depth[f], axis=None), depth[f].shape))[0]
+        if ghost and segments.ghost_endpoints is not None:
+            g = segments.ghost_endpoints[f][..., [0, 2]]
+            for n in range(character_count):
+                for b in range(g.shape[1]):
+                    a_pt = g[n, b, 0] + (shift[n], 0.0)
+                    b_pt = g[n, b, 1] + (shift[n], 0.0)
+                    ax.add_patch(
+                        Polygon(
+                            stadium_polygon(a_pt, b_pt, radius[n, b]),
+                            closed=True,
+                            fill=False,
+                            linestyle="--",
+                            linewidth=0.5,
+                            edgecolor=segments.colors[n],
+                            alpha=0.6,
+                        )
+                    )
+        for n, b in order:
+            color = np.array(segments.colors[n])
+            # Farther bodies (larger y, the character's left when facing +X) a little darker.
+            shade = 0.75 if depth[f, n, b] > depth[f, n, 0] + 1e-3 else 1.0
+            a_pt = ends[f, n, b, 0] + (shift[n], 0.0)
+            b_pt = ends[f, n, b, 1] + (shift[n], 0.0)
+            ax.add_patch(
+                Polygon(
+                    stadium_polygon(a_pt, b_pt, radius[n, b]),
+                    closed=True,
+                    facecolor=color * shade,
+                    edgecolor=color * 0.5,
+                    linewidth=0.6,
+                    alpha=0.95,
+                )
+            )
+        ax.axhline(0.0, color="0.35", linewidth=1.2)
+        ax.axhspan(z_bottom, 0.0, color="0.85", zorder=0)
+        ax.set_xlim(mid - 0.5 * span, mid + 0.5 * span)
+        ax.set_ylim(z_bottom, z_top)
+        ax.set_aspect("equal")
+        frame = int(segments.frames[f])
+        ax.set_title(f"t = {frame / segments.fps:.2f} s (frame {frame})", fontsize=8)
+        ax.tick_params(labelsize=6)
+        ax.set_xlabel("x [m]", fontsize=7)
+        if f == 0:
+            ax.set_ylabel("z [m]", fontsize=7)
+    handles = [Patch(facecolor=segments.colors[n], label=segments.names[n]) for n in range(character_count)]
+    fig.legend(handles=handles, loc="lower center", ncol=min(character_count, 6), fontsize=7, frameon=False)
+    fig.suptitle(title or f"side view, {character_count} characters, {segments.fps:g} Hz", fontsize=9)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    with atomic_output(path, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    return Path(path).expanduser()
