@@ -278,6 +278,35 @@ def _validate(rollout: Rollout, path) -> None:
 # Writer.
 
 
+def _layer_value(path, key, value):
+    """A customLayerData value: scalars as they are, sequences as typed Vt arrays, dicts recursively."""
+    from pxr import Vt
+
+    if isinstance(value, dict):
+        return {str(k): _layer_value(path, f"{key}.{k}", v) for k, v in value.items()}
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, (str, os.PathLike)):
+        return os.fspath(value)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        items = list(np.asarray(value).reshape(-1)) if isinstance(value, np.ndarray) else list(value)
+        if all(isinstance(v, (str, os.PathLike)) for v in items):
+            return Vt.StringArray([os.fspath(v) for v in items])
+        if all(isinstance(v, (bool, np.bool_)) for v in items):
+            return Vt.BoolArray([bool(v) for v in items])
+        if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in items):
+            return Vt.Int64Array([int(v) for v in items])
+        if all(isinstance(v, (int, float, np.integer, np.floating)) for v in items):
+            return Vt.DoubleArray([float(v) for v in items])
+    raise ExportError(
+        f"{path}: metadata[{key!r}] = {value!r}: expected str, int, float, bool or a list of one type"
+    )
+
+
 def _character_metadata(rollout: Rollout, index: int, display_name: str) -> dict:
     bodies = rollout.bodies
     height = float(bodies.height()[index])
@@ -437,7 +466,7 @@ def write_usd(
     }
     for key, value in (metadata or {}).items():
         layer_data[str(key)] = value
-    layer.customLayerData = {NAMESPACE: layer_data}
+    layer.customLayerData = {NAMESPACE: {k: _layer_value(path, k, v) for k, v in layer_data.items()}}
 
     # Ground quad covering every character's path (with its display offset) plus a margin.
     xy = rollout.body_pos[..., :2].reshape(-1, 2)
