@@ -1,0 +1,96 @@
+"""Small helpers shared by the analysis modules: quaternion maths, validity masks, atomic writes."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from shapeverse_warp.errors import ShapeverseError
+
+GRAVITY = 9.81
+"""Standard gravity [m/s^2] used by the cost of transport."""
+
+
+class AnalysisError(ShapeverseError, ValueError):
+    """A rollout that cannot be analysed (missing field, wrong shape, non-finite values)."""
+
+
+def quat_rotate(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """Rotate vectors by unit quaternions (x, y, z, w); shapes broadcast, last axes 4 and 3."""
+    q = np.asarray(quat, dtype=np.float64)
+    v = np.asarray(vec, dtype=np.float64)
+    u = q[..., :3]
+    w = q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def hinge_angle(quat: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Signed rotation angle [rad] of quaternions (x, y, z, w) about a unit axis, in (-pi, pi].
+
+    Exact for rotations about ``axis``; for others it is the twist component about ``axis``.
+    """
+    q = np.asarray(quat, dtype=np.float64)
+    s = q[..., :3] @ np.asarray(axis, dtype=np.float64)
+    angle = 2.0 * np.arctan2(s, q[..., 3])
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def alive_mask(done: np.ndarray | None, frame_count: int, character_count: int) -> np.ndarray:
+    """Frames that belong to the first episode: t <= first termination, shape (T, N), bool.
+
+    The terminating frame itself is kept (it is the failure state); later frames are dropped because after
+    a termination the environment may have reset the character.
+    """
+    if done is None:
+        return np.ones((frame_count, character_count), dtype=bool)
+    d = np.asarray(done).astype(bool)
+    before = np.cumsum(d, axis=0) - d  # terminations strictly before t
+    return before == 0
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """UTF-8 text version of :func:`atomic_write_bytes`."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def check_array(name: str, value, shape_prefix: tuple, last: int | None = None, where: str = "rollout"):
+    """Validate an array field: leading dims ``shape_prefix`` (None = any), optional last dim, finite.
+
+    Raises:
+        AnalysisError: naming ``where``, the field and the offending shape or value.
+    """
+    arr = np.asarray(value)
+    ok = arr.ndim >= len(shape_prefix) and all(
+        s is None or arr.shape[i] == s for i, s in enumerate(shape_prefix)
+    )
+    if ok and last is not None:
+        ok = arr.shape[-1] == last
+    if not ok:
+        want = tuple("*" if s is None else s for s in shape_prefix) + ((last,) if last is not None else ())
+        raise AnalysisError(f"{where}: field {name!r} has shape {arr.shape}, expected {want}")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise AnalysisError(
+            f"{where}: field {name!r} has a non-finite value at index {tuple(int(i) for i in bad)}"
+        )
+    return arr

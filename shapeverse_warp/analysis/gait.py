@@ -1,0 +1,439 @@
+"""Gait analysis of one character of a :class:`~shapeverse_warp.io.rollout.Rollout` (pure NumPy).
+
+Definitions (``docs/REPORT_FORMAT.md`` has the full list):
+
+* A foot is in contact when its ankle or its toe body is (``Rollout.foot_contact``); without contact flags,
+  when the lower of the two bodies is within ``on_height`` of its lowest height in the rollout, with
+  hysteresis (contact ends only above ``off_height``).
+* Heel strike: first frame of a contact run; toe-off: first frame of the following swing.
+* Gait cycle: left heel strike to the next left heel strike, resampled to 101 points (0..100 %).
+* Knee flexion [deg], 0 = straight, positive = flexion: from ``joint_q`` of the knee (rotation about the
+  hinge axis +Y) when present, else the signed angle between the thigh (hip -> knee) and the shank
+  (knee -> ankle), signed about the thigh frame's +Y axis.
+* Normalized root COM displacement: pelvis height minus its mean over the cycle, divided by the standing
+  pelvis height of that body (``BodyBatch.joint_offset[n, 0, 2]``): a dimensionless fraction, comparable
+  across body sizes (reported in % of standing pelvis height).
+* Step: from one foot's heel strike to the next heel strike of the other foot; step length and width are
+  the forward and lateral components (heading frame at the second strike) of the vector from the first
+  foot's ankle at its strike to the second foot's ankle at its strike.
+* Heading frame at a frame t: horizontal direction of pelvis travel over ``heading_window`` seconds around
+  t (pelvis facing direction when the character barely moves); lateral = heading rotated +90° about Z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shapeverse_warp.analysis._common import AnalysisError, alive_mask, check_array, hinge_angle, quat_rotate
+from shapeverse_warp.body.skeleton import FOOT_BODIES, body_index
+
+CYCLE_SAMPLES = 101
+"""Points per normalized gait cycle (0, 1, ..., 100 % of the cycle)."""
+
+SIDES = ("left", "right")
+
+LOADING_RESPONSE = (0.0, 20.0)
+"""Window of the cycle [%] where the loading-response knee flexion peak is searched."""
+SWING = (50.0, 100.0)
+"""Window of the cycle [%] where the swing knee flexion peak is searched."""
+
+
+# --------------------------------------------------------------------------------------------- contacts
+
+
+def contact_from_height(height: np.ndarray, on_height: float, off_height: float) -> np.ndarray:
+    """Contact flags from a foot height with hysteresis.
+
+    Args:
+        height: foot height above its ground level [m], shape (T,).
+        on_height: contact starts when the height drops to or below this [m].
+        off_height: contact ends when the height rises above this [m] (>= ``on_height``).
+
+    Returns:
+        Contact flag per frame, shape (T,), bool. The first frame is in contact iff height <= on_height.
+    """
+    if off_height < on_height:
+        raise AnalysisError(f"contact_from_height: off_height {off_height} < on_height {on_height}")
+    h = np.asarray(height, dtype=np.float64)
+    out = np.zeros(h.shape[0], dtype=bool)
+    state = False
+    for t, value in enumerate(h):
+        state = value <= off_height if state else value <= on_height
+        out[t] = state
+    return out
+
+
+def remove_short_runs(flags: np.ndarray, min_frames: int) -> np.ndarray:
+    """Remove contact blips and gaps shorter than ``min_frames`` frames (gaps first, then blips).
+
+    Runs touching the start or the end of the sequence are kept as they are (their length is unknown).
+    """
+    out = np.asarray(flags, dtype=bool).copy()
+    if min_frames <= 1:
+        return out
+    for value in (False, True):
+        runs = _runs(out)
+        for start, end, v in runs:
+            if v == value and start > 0 and end < out.shape[0] and end - start < min_frames:
+                out[start:end] = not value
+    return out
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int, bool]]:
+    """Maximal constant runs as (start, end_exclusive, value)."""
+    if flags.shape[0] == 0:
+        return []
+    change = np.flatnonzero(flags[1:] != flags[:-1]) + 1
+    starts = np.concatenate([[0], change])
+    ends = np.concatenate([change, [flags.shape[0]]])
+    return [(int(s), int(e), bool(flags[s])) for s, e in zip(starts, ends)]
+
+
+def contact_events(contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Heel strikes and toe-offs of one foot from its contact flags.
+
+    Args:
+        contact: contact flag per frame, shape (T,).
+
+    Returns:
+        (heel_strike_frames, toe_off_frames), int arrays: a heel strike is a frame in contact whose previous
+        frame is not; a toe-off is a frame out of contact whose previous frame is in contact. Frame 0 is
+        never an event (what came before is unknown).
+    """
+    c = np.asarray(contact, dtype=bool)
+    rise = np.flatnonzero(c[1:] & ~c[:-1]) + 1
+    fall = np.flatnonzero(~c[1:] & c[:-1]) + 1
+    return rise.astype(np.int64), fall.astype(np.int64)
+
+
+def foot_contacts(
+    rollout, character: int = 0, on_height: float = 0.02, off_height: float = 0.04, min_frames: int = 3
+) -> tuple[dict[str, np.ndarray], str]:
+    """Contact flags per foot of one character, and where they came from.
+
+    A foot is its ankle and toe bodies (``skeleton.FOOT_BODIES``). With ``rollout.foot_contact`` a foot is in
+    contact when either body is; otherwise the foot height is the lower of the two body heights minus its
+    minimum over the rollout, thresholded with hysteresis (:func:`contact_from_height`).
+
+    Returns:
+        ({"left": (T,) bool, "right": (T,) bool}, source) with source "contact" or "height".
+    """
+    if rollout.foot_contact is not None:
+        fc = check_array(
+            "foot_contact", rollout.foot_contact, (rollout.frame_count, rollout.character_count), 4
+        )
+        fc = fc[:, character].astype(bool)
+        raw = {"left": fc[:, 0] | fc[:, 1], "right": fc[:, 2] | fc[:, 3]}
+        source = "contact"
+    else:
+        raw = {}
+        for side in SIDES:
+            idx = [body_index(f"{side}_ankle"), body_index(f"{side}_toe")]
+            z = rollout.body_pos[:, character, idx, 2].min(axis=1)
+            raw[side] = contact_from_height(z - z.min(), on_height, off_height)
+        source = "height"
+    return {side: remove_short_runs(raw[side], min_frames) for side in SIDES}, source
+
+
+# ------------------------------------------------------------------------------------------- kinematics
+
+
+def knee_flexion(rollout, character: int = 0, side: str = "left") -> np.ndarray:
+    """Knee flexion angle per frame [deg], 0 = straight, positive = flexion, shape (T,).
+
+    From ``rollout.joint_q`` (the knee's local rotation, hinge about +Y) when present; otherwise from body
+    positions (see the module docstring).
+    """
+    knee = body_index(f"{side}_knee")
+    if rollout.joint_q is not None:
+        q = check_array("joint_q", rollout.joint_q, (rollout.frame_count, rollout.character_count, None), 4)
+        return np.degrees(hinge_angle(q[:, character, knee], np.array([0.0, 1.0, 0.0])))
+    hip, ankle = body_index(f"{side}_hip"), body_index(f"{side}_ankle")
+    pos = rollout.body_pos[:, character].astype(np.float64)
+    thigh = pos[:, knee] - pos[:, hip]
+    shank = pos[:, ankle] - pos[:, knee]
+    lateral = quat_rotate(rollout.body_quat[:, character, hip], np.array([0.0, 1.0, 0.0]))
+    sin_part = np.einsum("ti,ti->t", np.cross(thigh, shank), lateral)
+    cos_part = np.einsum("ti,ti->t", thigh, shank)
+    return np.degrees(np.arctan2(sin_part, cos_part))
+
+
+def whole_body_com(
+    body_pos: np.ndarray, body_quat: np.ndarray, mass: np.ndarray, com: np.ndarray
+) -> np.ndarray:
+    """Whole-body centre of mass [m].
+
+    Args:
+        body_pos: body frame positions [m], shape (..., B, 3).
+        body_quat: body frame orientations (x, y, z, w), shape (..., B, 4).
+        mass: body masses [kg], shape (B,).
+        com: each body's COM in its own frame [m] (the capsule centre for capsules), shape (B, 3).
+
+    Returns:
+        Σ m_b (p_b + R_b c_b) / Σ m_b, shape (..., 3).
+    """
+    mass = np.asarray(mass, dtype=np.float64)
+    world = np.asarray(body_pos, dtype=np.float64) + quat_rotate(body_quat, com)
+    return np.einsum("...bi,b->...i", world, mass) / mass.sum()
+
+
+def standing_pelvis_height(bodies, character: int = 0) -> float:
+    """Pelvis joint height when standing at rest [m] (the root's ``joint_offset`` z)."""
+    return float(bodies.joint_offset[character, 0, 2])
+
+
+def heading_directions(pelvis_pos: np.ndarray, pelvis_quat: np.ndarray, fps: float, window: float = 1.0):
+    """Unit horizontal heading per frame, shape (T, 2): travel direction over ``window`` seconds around t.
+
+    Falls back to the pelvis facing direction (its +X axis) where the pelvis moves less than 1 cm.
+    """
+    t_count = pelvis_pos.shape[0]
+    half = max(1, int(round(0.5 * window * fps)))
+    lo = np.clip(np.arange(t_count) - half, 0, t_count - 1)
+    hi = np.clip(np.arange(t_count) + half, 0, t_count - 1)
+    travel = pelvis_pos[hi, :2] - pelvis_pos[lo, :2]
+    facing = quat_rotate(pelvis_quat, np.array([1.0, 0.0, 0.0]))[:, :2]
+    dist = np.linalg.norm(travel, axis=1, keepdims=True)
+    direction = np.where(dist > 0.01, travel / np.maximum(dist, 1e-12), facing)
+    norm = np.linalg.norm(direction, axis=1, keepdims=True)
+    return direction / np.maximum(norm, 1e-12)
+
+
+def resample_cycle(signal: np.ndarray, start: int, end: int, samples: int = CYCLE_SAMPLES) -> np.ndarray:
+    """Linear resampling of ``signal[start..end]`` (both included) to ``samples`` points over 0..100 %."""
+    frames = np.arange(start, end + 1, dtype=np.float64)
+    where = np.linspace(start, end, samples)
+    return np.interp(where, frames, np.asarray(signal, dtype=np.float64)[start : end + 1])
+
+
+# -------------------------------------------------------------------------------------------- analysis
+
+
+def _mean_sd(values) -> tuple[float, float, int]:
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return float("nan"), float("nan"), 0
+    sd = float(np.std(v, ddof=1)) if v.size > 1 else float("nan")
+    return float(np.mean(v)), sd, int(v.size)
+
+
+def _window_max(curve: np.ndarray, window: tuple[float, float]) -> tuple[float, float]:
+    pct = np.linspace(0.0, 100.0, curve.shape[-1])
+    sel = (pct >= window[0]) & (pct <= window[1])
+    i = int(np.argmax(curve[sel]))
+    return float(curve[sel][i]), float(pct[sel][i])
+
+
+@dataclass
+class GaitResult:
+    """Gait analysis of one character.
+
+    Attributes:
+        fps: frame rate [Hz].
+        contact_source: "contact" (flags from the rollout) or "height" (foot-height fallback).
+        contact: contact flags per side, each shape (T,), bool.
+        heel_strikes / toe_offs: event frames per side (within the analysed frames).
+        cycles: (start, end) frames of each complete left cycle (heel strike to next heel strike).
+        knee_deg: left-knee flexion per frame [deg], shape (T,).
+        knee_curves: left-knee flexion per cycle [deg], shape (C, 101).
+        root_curves: normalized pelvis vertical displacement per cycle [fraction of standing pelvis
+            height], shape (C, 101).
+        com_curves: normalized whole-body COM vertical displacement, same normalization, shape (C, 101).
+        per_cycle: per-cycle parameter values, name -> list (one value per cycle or per step).
+        summary: name -> {"mean", "sd", "n"} across cycles (or steps).
+    """
+
+    fps: float
+    contact_source: str
+    contact: dict
+    heel_strikes: dict
+    toe_offs: dict
+    cycles: list
+    knee_deg: np.ndarray
+    knee_curves: np.ndarray
+    root_curves: np.ndarray
+    com_curves: np.ndarray
+    per_cycle: dict = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def cycle_count(self) -> int:
+        """Number of complete left gait cycles analysed."""
+        return len(self.cycles)
+
+    def mean(self, name: str) -> float:
+        """Mean of a summary parameter (NaN when absent)."""
+        return self.summary.get(name, {}).get("mean", float("nan"))
+
+
+def analyze_gait(
+    rollout,
+    character: int = 0,
+    skip_seconds: float = 0.0,
+    on_height: float = 0.02,
+    off_height: float = 0.04,
+    min_contact_frames: int = 3,
+    min_cycle_seconds: float = 0.3,
+    max_cycle_seconds: float = 3.0,
+    heading_window: float = 1.0,
+) -> GaitResult:
+    """Gait events, normalized cycles and spatio-temporal parameters of one character.
+
+    Args:
+        rollout: the :class:`~shapeverse_warp.io.rollout.Rollout`.
+        character: which of its N characters.
+        skip_seconds: settling period at the start that no cycle may overlap [s].
+        on_height, off_height: foot-height hysteresis thresholds [m] (only without contact flags).
+        min_contact_frames: contact runs and gaps shorter than this are treated as noise.
+        min_cycle_seconds, max_cycle_seconds: cycles outside this duration are discarded [s].
+        heading_window: window of the travel direction that defines the heading frame [s].
+
+    Frames after the first termination (``rollout.done``) are excluded from every cycle.
+
+    Returns:
+        A :class:`GaitResult`; with fewer than two left heel strikes it has no cycles and NaN summaries.
+    """
+    t_count, n_count = rollout.frame_count, rollout.character_count
+    if not 0 <= character < n_count:
+        raise AnalysisError(f"rollout: character {character} out of range (N = {n_count})")
+    check_array("body_pos", rollout.body_pos, (t_count, n_count, None), 3)
+    fps = float(rollout.fps)
+    if not fps > 0:
+        raise AnalysisError(f"rollout: field 'fps' must be > 0, got {rollout.fps}")
+    valid = alive_mask(rollout.done, t_count, n_count)[:, character]
+    valid[: int(round(skip_seconds * fps))] = False
+
+    contact, source = foot_contacts(rollout, character, on_height, off_height, min_contact_frames)
+    events = {side: contact_events(contact[side]) for side in SIDES}
+    strikes = {side: events[side][0][valid[events[side][0]]] for side in SIDES}
+    offs = {side: events[side][1][valid[events[side][1]]] for side in SIDES}
+
+    pelvis = rollout.body_pos[:, character, 0].astype(np.float64)
+    heading = heading_directions(pelvis, rollout.body_quat[:, character, 0], fps, heading_window)
+    lateral = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
+    ankle = {
+        side: rollout.body_pos[:, character, body_index(f"{side}_ankle")].astype(np.float64) for side in SIDES
+    }
+    knee = knee_flexion(rollout, character, "left")
+    bodies = rollout.bodies
+    com = whole_body_com(
+        rollout.body_pos[:, character],
+        rollout.body_quat[:, character],
+        bodies.mass[character],
+        bodies.com[character],
+    )
+    pelvis_height = standing_pelvis_height(bodies, character)
+    if not pelvis_height > 0:
+        raise AnalysisError(f"bodies: field 'joint_offset' pelvis height must be > 0, got {pelvis_height}")
+
+    def cycle_ok(start, end):
+        duration = (end - start) / fps
+        return min_cycle_seconds <= duration <= max_cycle_seconds and bool(valid[start : end + 1].all())
+
+    # Stride-wise parameters per side (stance fraction, stride length and time).
+    per = {k: [] for k in ("stance_fraction", "stride_time", "stride_length", "step_width", "step_length")}
+    per["speed"] = []
+    cycles = []
+    for side in SIDES:
+        hs = strikes[side]
+        for start, end in zip(hs[:-1], hs[1:]):
+            if not cycle_ok(start, end):
+                continue
+            if side == "left":
+                cycles.append((int(start), int(end)))
+            offs_in = offs[side][(offs[side] > start) & (offs[side] <= end)]
+            if offs_in.size:
+                per["stance_fraction"].append((offs_in[0] - start) / (end - start))
+            per["stride_time"].append((end - start) / fps)
+            per["stride_length"].append(float(np.linalg.norm(ankle[side][end, :2] - ankle[side][start, :2])))
+            if side == "left":
+                per["speed"].append(
+                    float(np.linalg.norm(pelvis[end, :2] - pelvis[start, :2])) * fps / (end - start)
+                )
+
+    # Step-wise parameters at every valid heel strike: foot that strikes relative to the other foot.
+    merged = sorted([(int(f), side) for side in SIDES for f in strikes[side]])
+    step_times = []
+    for (f0, s0), (f1, s1) in zip(merged[:-1], merged[1:]):
+        if (
+            s0 != s1
+            and valid[f0 : f1 + 1].all()
+            and min_cycle_seconds / 2 <= (f1 - f0) / fps <= max_cycle_seconds / 2
+        ):
+            step_times.append((f1 - f0) / fps)
+    for (prev_frame, prev_side), (frame, side) in zip(merged[:-1], merged[1:]):
+        if prev_side == side or not valid[prev_frame : frame + 1].all():
+            continue
+        # Striking foot at its heel strike relative to the other foot where it landed (its previous strike).
+        delta = ankle[side][frame, :2] - ankle[prev_side][prev_frame, :2]
+        per["step_length"].append(float(delta @ heading[frame]))
+        per["step_width"].append(float(abs(delta @ lateral[frame])))
+
+    knee_curves, root_curves, com_curves = [], [], []
+    for start, end in cycles:
+        knee_curves.append(resample_cycle(knee, start, end))
+        root = resample_cycle(pelvis[:, 2], start, end)
+        root_curves.append((root - root.mean()) / pelvis_height)
+        c = resample_cycle(com[:, 2], start, end)
+        com_curves.append((c - c.mean()) / pelvis_height)
+    knee_curves = np.array(knee_curves).reshape(-1, CYCLE_SAMPLES)
+    root_curves = np.array(root_curves).reshape(-1, CYCLE_SAMPLES)
+    com_curves = np.array(com_curves).reshape(-1, CYCLE_SAMPLES)
+
+    per["knee_heel_contact_deg"] = [float(c[0]) for c in knee_curves]
+    lr = [_window_max(c, LOADING_RESPONSE) for c in knee_curves]
+    sw = [_window_max(c, SWING) for c in knee_curves]
+    per["knee_loading_peak_deg"] = [v for v, _ in lr]
+    per["knee_swing_peak_deg"] = [v for v, _ in sw]
+    per["knee_swing_peak_pct"] = [p for _, p in sw]
+    per["knee_range_deg"] = [float(c.max() - c.min()) for c in knee_curves]
+    per["root_excursion"] = [float(c.max() - c.min()) for c in root_curves]
+    per["com_excursion"] = [float(c.max() - c.min()) for c in com_curves]
+    per["step_time"] = step_times
+    per["cadence"] = [60.0 / s for s in step_times]
+
+    summary = {}
+    for name, values in per.items():
+        mean, sd, n = _mean_sd(values)
+        summary[name] = {"mean": mean, "sd": sd, "n": n}
+    # Cadence from the mean step time (steps/min); the per-step mean of 60/step_time is biased.
+    st = summary["step_time"]
+    summary["cadence"] = {
+        "mean": 60.0 / st["mean"] if st["n"] else float("nan"),
+        "sd": 60.0 * st["sd"] / st["mean"] ** 2 if st["n"] > 1 else float("nan"),
+        "n": st["n"],
+    }
+
+    return GaitResult(
+        fps=fps,
+        contact_source=source,
+        contact=contact,
+        heel_strikes=strikes,
+        toe_offs=offs,
+        cycles=cycles,
+        knee_deg=knee,
+        knee_curves=knee_curves,
+        root_curves=root_curves,
+        com_curves=com_curves,
+        per_cycle=per,
+        summary=summary,
+    )
+
+
+__all__ = [
+    "CYCLE_SAMPLES",
+    "FOOT_BODIES",
+    "GaitResult",
+    "analyze_gait",
+    "contact_events",
+    "contact_from_height",
+    "foot_contacts",
+    "heading_directions",
+    "knee_flexion",
+    "remove_short_runs",
+    "resample_cycle",
+    "standing_pelvis_height",
+    "whole_body_com",
+]

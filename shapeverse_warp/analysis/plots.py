@@ -1,0 +1,150 @@
+"""Figure-2-style gait plots (matplotlib, Agg backend), written atomically as PNG.
+
+* :func:`plot_gait_cycle`: normalized root COM displacement (left) and left-knee flexion (right) over one
+  gait cycle, mean curve per body with a ±sd band, the reference dashed, the normal-walking knee band shaded.
+* :func:`plot_vs_bmi`: step width and stance fraction against BMI, one point per body (±sd), the reference
+  marked with a star and a dotted line.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from shapeverse_warp.analysis._common import atomic_write_bytes  # noqa: E402
+
+NORMAL_LOADING_RESPONSE = {"pct": (0.0, 15.0), "deg": (15.0, 20.0)}
+"""Normal walking: ≈15–20° knee flexion in the loading response, 0–15 % of the cycle."""
+NORMAL_SWING_PEAK = {"pct": (60.0, 80.0), "deg": (55.0, 65.0)}
+"""Normal walking: ≈60° peak knee flexion in swing, 60–80 % of the cycle."""
+
+
+def _save(fig, path: Path) -> Path:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(Path(path), buffer.getvalue())
+
+
+def _curve(ax, pct, curves, label, color, dashed=False, scale=1.0):
+    curves = np.asarray(curves, dtype=np.float64) * scale
+    if curves.shape[0] == 0:
+        return
+    mean = curves.mean(axis=0)
+    style = "--" if dashed else "-"
+    ax.plot(pct, mean, style, color=color, lw=2.2 if dashed else 1.8, label=f"{label} (n={curves.shape[0]})")
+    if curves.shape[0] > 1 and not dashed:
+        sd = curves.std(axis=0, ddof=1)
+        ax.fill_between(pct, mean - sd, mean + sd, color=color, alpha=0.15, lw=0)
+
+
+def plot_gait_cycle(path, results: dict, reference=None, title: str | None = None) -> Path:
+    """Write the Figure-2-style PNG.
+
+    Args:
+        path: output PNG path (parent folders created; written to a temp name, then renamed).
+        results: body name -> :class:`~shapeverse_warp.analysis.gait.GaitResult`.
+        reference: optional GaitResult of the reference clip (plotted black, dashed).
+        title: optional figure title.
+
+    Returns:
+        The path written.
+    """
+    pct = np.linspace(0.0, 100.0, 101)
+    fig, (ax_root, ax_knee) = plt.subplots(1, 2, figsize=(11.0, 4.2))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax in (ax_knee,):
+        for band, name in ((NORMAL_LOADING_RESPONSE, "loading response"), (NORMAL_SWING_PEAK, "swing peak")):
+            (x0, x1), (y0, y1) = band["pct"], band["deg"]
+            ax.fill_between([x0, x1], y0, y1, color="0.6", alpha=0.35, lw=0)
+            ax.text(
+                0.5 * (x0 + x1),
+                y1 + 1.5,
+                f"normal {name}",
+                ha="center",
+                va="bottom",
+                fontsize=7,
+                color="0.35",
+            )
+    for i, (name, result) in enumerate(results.items()):
+        color = colors[i % len(colors)]
+        _curve(ax_root, pct, result.root_curves, name, color, scale=100.0)
+        _curve(ax_knee, pct, result.knee_curves, name, color)
+    if reference is not None:
+        _curve(ax_root, pct, reference.root_curves, "reference", "k", dashed=True, scale=100.0)
+        _curve(ax_knee, pct, reference.knee_curves, "reference", "k", dashed=True)
+    ax_root.axhline(0.0, color="0.7", lw=0.8)
+    ax_root.set_xlabel("gait cycle [%] (left heel strike to left heel strike)")
+    ax_root.set_ylabel("root COM vertical displacement\n[% of standing pelvis height]")
+    ax_root.set_title("Normalized root COM displacement")
+    ax_knee.set_xlabel("gait cycle [%]")
+    ax_knee.set_ylabel("left knee flexion [deg] (0 = straight)")
+    ax_knee.set_title("Knee flexion")
+    for ax in (ax_root, ax_knee):
+        ax.set_xlim(0.0, 100.0)
+        ax.grid(alpha=0.3)
+    handles, labels = ax_knee.get_legend_handles_labels()
+    if handles:
+        ax_knee.legend(fontsize=8, loc="upper left")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_vs_bmi(path, rows: list[dict], reference: dict | None = None) -> Path:
+    """Write step width and stance fraction against BMI.
+
+    Args:
+        path: output PNG path.
+        rows: one dict per body with keys ``name``, ``bmi``, ``step_width_m``, ``step_width_sd``,
+            ``stance_fraction``, ``stance_fraction_sd`` (NaN values are skipped).
+        reference: optional dict with the same keys for the reference clip.
+
+    Returns:
+        The path written.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.0))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    panels = (
+        ("step_width_m", "step_width_sd", "step width [cm]", 100.0),
+        ("stance_fraction", "stance_fraction_sd", "stance fraction [% of cycle]", 100.0),
+    )
+    for ax, (key, sd_key, label, scale) in zip(axes, panels):
+        for i, row in enumerate(rows):
+            y, sd = row.get(key, np.nan), row.get(sd_key, np.nan)
+            if not np.isfinite(y) or not np.isfinite(row.get("bmi", np.nan)):
+                continue
+            err = sd * scale if np.isfinite(sd) else None
+            ax.errorbar(
+                row["bmi"],
+                y * scale,
+                yerr=err,
+                fmt="o",
+                ms=7,
+                capsize=3,
+                color=colors[i % len(colors)],
+                label=row["name"],
+            )
+        if reference is not None and np.isfinite(reference.get(key, np.nan)):
+            y = reference[key] * scale
+            ax.axhline(y, color="k", ls=":", lw=1.0)
+            if np.isfinite(reference.get("bmi", np.nan)):
+                ax.plot(reference["bmi"], y, "*", color="k", ms=13, label="reference")
+        ax.set_xlabel("BMI [kg/m²]")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.margins(x=0.15, y=0.25)
+    axes[0].set_title("Step width vs BMI")
+    axes[1].set_title("Stance fraction vs BMI")
+    handles, _ = axes[0].get_legend_handles_labels()
+    if handles:
+        axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,492 @@
+"""The biomechanics report of a run: ``report.md``, ``metrics.json`` and the two PNG figures.
+
+:func:`write_report` analyses every body (tracking metrics, gait), the reference clip, plots Figure 2 and
+step width / stance fraction against BMI, and states for each literature direction (Browning & Kram 2007;
+MacLean et al. 2016) whether it holds in this run, computed from the numbers. The layout is documented in
+``docs/REPORT_FORMAT.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from shapeverse_warp.analysis._common import AnalysisError, atomic_write_text
+from shapeverse_warp.analysis.gait import GaitResult, analyze_gait
+from shapeverse_warp.analysis.metrics import tracking_metrics
+from shapeverse_warp.analysis.plots import plot_gait_cycle, plot_vs_bmi
+from shapeverse_warp.io.rollout import Rollout
+
+GAIT_FIGURE = "gait_cycle.png"
+BMI_FIGURE = "gait_vs_bmi.png"
+REPORT_FILE = "report.md"
+METRICS_FILE = "metrics.json"
+
+HOLDS = "holds"
+DOES_NOT_HOLD = "does not hold"
+NOT_MEASURABLE = "not measurable"
+
+# (key, gait summary parameter, expected sign of (high BMI - comparison), statement, unit, scale, digits)
+LITERATURE_DIRECTIONS = (
+    ("slower", "speed", -1, "Larger-BMI walkers walk slower", "m/s", 1.0, 3),
+    ("wider_steps", "step_width", +1, "Larger-BMI walkers take wider steps", "cm", 100.0, 1),
+    (
+        "longer_stance",
+        "stance_fraction",
+        +1,
+        "Larger-BMI walkers spend a longer fraction of the cycle in stance",
+        "% of cycle",
+        100.0,
+        1,
+    ),
+    (
+        "less_knee_flexion_loading",
+        "knee_loading_peak_deg",
+        -1,
+        "Larger-BMI walkers flex the knee less in the loading response (peak flexion, 0-20 % of the cycle)",
+        "deg",
+        1.0,
+        1,
+    ),
+)
+"""The directions reported by Browning & Kram (2007) and MacLean et al. (2016) for obese walkers."""
+
+
+@dataclass
+class BodyAnalysis:
+    """Everything the report says about one body."""
+
+    name: str
+    meta: dict
+    tracking: dict
+    gait: GaitResult
+
+
+def _entries(rollouts) -> list[tuple[str, Rollout, int]]:
+    if isinstance(rollouts, Rollout):
+        names = list(rollouts.bodies.names)
+        return [(names[i], rollouts, i) for i in range(rollouts.character_count)]
+    if not isinstance(rollouts, dict) or not rollouts:
+        raise AnalysisError(
+            f"write_report: rollouts must be a Rollout or a non-empty dict, got {type(rollouts)}"
+        )
+    out = []
+    for key, rollout in rollouts.items():
+        if not isinstance(rollout, Rollout):
+            raise AnalysisError(f"write_report: rollouts[{key!r}] is {type(rollout).__name__}, not a Rollout")
+        if rollout.character_count == 1:
+            out.append((str(key), rollout, 0))
+        else:
+            out.extend(
+                (f"{key}/{rollout.bodies.names[i]}", rollout, i) for i in range(rollout.character_count)
+            )
+    names = [n for n, _, _ in out]
+    if len(set(names)) != len(names):
+        raise AnalysisError(f"write_report: body names are not unique: {names}")
+    return out
+
+
+def _default_meta(name: str, rollout: Rollout, index: int) -> dict:
+    bodies = rollout.bodies
+    height = float(bodies.height()[index])
+    mass = float(bodies.total_mass[index])
+    return {
+        "preset": str(bodies.names[index]) if bodies.names else name,
+        "height_m": height,
+        "mass_kg": mass,
+        "bmi": mass / height**2 if height > 0 else float("nan"),
+        "theta": float(np.asarray(rollout.theta)[index]),
+        "betas": [float(b) for b in bodies.betas[index]],
+    }
+
+
+_META_ALIASES = {"height": "height_m", "mass": "mass_kg", "BMI": "bmi", "θ": "theta", "preset_name": "preset"}
+
+
+def _merge_meta(base: dict, given: dict | None) -> dict:
+    out = dict(base)
+    for k, v in (given or {}).items():
+        out[_META_ALIASES.get(k, k)] = v
+    if "bmi" not in (given or {}) and "BMI" not in (given or {}) and out.get("height_m"):
+        out["bmi"] = float(out["mass_kg"]) / float(out["height_m"]) ** 2
+    return out
+
+
+def reference_from_rollout(rollout: Rollout, index: int = 0) -> Rollout | None:
+    """A one-character Rollout of the reference motion stored in ``rollout.reference_pos`` (None if absent).
+
+    Without ``reference_quat`` the orientations are the identity (knee flexion is then signed in the world
+    +Y axis, exact for sagittal walking along +X); contacts come from foot heights.
+    """
+    if rollout.reference_pos is None:
+        return None
+    pos = np.asarray(rollout.reference_pos)[:, index : index + 1]
+    if rollout.reference_quat is not None:
+        quat = np.asarray(rollout.reference_quat)[:, index : index + 1]
+    else:
+        quat = np.zeros(pos.shape[:3] + (4,))
+        quat[..., 3] = 1.0
+    return Rollout(
+        fps=rollout.fps,
+        bodies=rollout.bodies.select([index]),
+        body_pos=pos,
+        body_quat=quat,
+        clip_name=rollout.clip_name,
+    )
+
+
+def _gait_row(gait: GaitResult) -> dict:
+    s = gait.summary
+    return {
+        "cycles": gait.cycle_count,
+        "contact_source": gait.contact_source,
+        **{f"{k}": s[k]["mean"] for k in s},
+        **{f"{k}_sd": s[k]["sd"] for k in s},
+    }
+
+
+def _fmt(value, digits=1, scale=1.0) -> str:
+    if value is None or not np.isfinite(value):
+        return "–"
+    return f"{value * scale:.{digits}f}"
+
+
+def _fmt_pm(summary: dict, key: str, digits=1, scale=1.0) -> str:
+    item = summary.get(key, {})
+    mean, sd = item.get("mean", float("nan")), item.get("sd", float("nan"))
+    if not np.isfinite(mean):
+        return "–"
+    return (
+        f"{mean * scale:.{digits}f} ± {sd * scale:.{digits}f}"
+        if np.isfinite(sd)
+        else f"{mean * scale:.{digits}f}"
+    )
+
+
+def choose_comparison(analyses: list[BodyAnalysis], base: str | None = None):
+    """(high, low): the highest-BMI body and the body it is compared with.
+
+    The comparison body is ``base`` when given, else a body whose preset is "base", else the lowest-BMI body;
+    if that is the highest-BMI body itself, the lowest-BMI body. None when fewer than two bodies have a BMI.
+    """
+    with_bmi = [a for a in analyses if np.isfinite(a.meta.get("bmi", np.nan))]
+    if len(with_bmi) < 2:
+        return None
+    high = max(with_bmi, key=lambda a: a.meta["bmi"])
+    low = min(with_bmi, key=lambda a: a.meta["bmi"])
+    chosen = None
+    if base is not None:
+        chosen = next((a for a in with_bmi if a.name == base), None)
+        if chosen is None:
+            raise AnalysisError(f"write_report: base body {base!r} not among {[a.name for a in analyses]}")
+    else:
+        chosen = next((a for a in with_bmi if str(a.meta.get("preset", "")).lower() == "base"), None)
+    if chosen is None or chosen is high:
+        chosen = low
+    if chosen is high:
+        return None
+    return high, chosen
+
+
+def literature_comparison(analyses: list[BodyAnalysis], base: str | None = None) -> list[dict]:
+    """For each literature direction: status (holds / does not hold / not measurable) and the numbers."""
+    pair = choose_comparison(analyses, base)
+    out = []
+    for key, param, sign, statement, unit, scale, digits in LITERATURE_DIRECTIONS:
+        item = {"key": key, "statement": statement, "parameter": param, "unit": unit}
+        if pair is None:
+            item.update(
+                status=NOT_MEASURABLE,
+                text=f"{statement}: {NOT_MEASURABLE} (fewer than two bodies with different BMI).",
+            )
+            out.append(item)
+            continue
+        high, low = pair
+        if high.meta["bmi"] <= low.meta["bmi"]:
+            item.update(
+                status=NOT_MEASURABLE, text=f"{statement}: {NOT_MEASURABLE} (the bodies have the same BMI)."
+            )
+            out.append(item)
+            continue
+        hs, ls = high.gait.summary.get(param, {}), low.gait.summary.get(param, {})
+        h_mean, l_mean = hs.get("mean", float("nan")), ls.get("mean", float("nan"))
+        desc_h, desc_l = (
+            f"{a.name} (BMI {a.meta['bmi']:.1f}): {_fmt_pm(a.gait.summary, param, digits, scale)} {unit}"
+            for a in (high, low)
+        )
+        item.update(
+            high=high.name,
+            low=low.name,
+            high_value=h_mean,
+            low_value=l_mean,
+            high_sd=hs.get("sd"),
+            low_sd=ls.get("sd"),
+        )
+        if not (np.isfinite(h_mean) and np.isfinite(l_mean)):
+            item.update(
+                status=NOT_MEASURABLE,
+                difference=float("nan"),
+                text=f"{statement}: {NOT_MEASURABLE} ({desc_h}; {desc_l}; no complete gait cycle).",
+            )
+            out.append(item)
+            continue
+        diff = h_mean - l_mean
+        status = HOLDS if diff * sign > 0 else DOES_NOT_HOLD
+        sds = [s for s in (hs.get("sd"), ls.get("sd")) if s is not None and np.isfinite(s)]
+        note = ""
+        if sds:
+            pooled = math.sqrt(sum(s * s for s in sds) / len(sds))
+            item["pooled_sd"] = pooled
+            if abs(diff) <= pooled:
+                note = (
+                    f"; the difference is within the cycle-to-cycle sd ({pooled * scale:.{digits}f} {unit})"
+                )
+        item.update(
+            status=status,
+            difference=diff,
+            text=f"{statement}: **{status}** — {desc_h} vs {desc_l}; difference "
+            f"{diff * scale:+.{digits}f} {unit}{note}.",
+        )
+        out.append(item)
+    return out
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    return value
+
+
+def _mean_curve(curves: np.ndarray):
+    return curves.mean(axis=0) if curves.shape[0] else None
+
+
+def analyze_run(
+    rollouts,
+    reference_rollout: Rollout | None = None,
+    metadata: dict | None = None,
+    skip_seconds: float = 0.0,
+    **gait_options,
+):
+    """Analyse every body and the reference.
+
+    Returns:
+        (list of BodyAnalysis, reference GaitResult or None, reference metadata or None).
+    """
+    metadata = metadata or {}
+    analyses = []
+    for name, rollout, index in _entries(rollouts):
+        meta = _merge_meta(_default_meta(name, rollout, index), metadata.get(name))
+        tracking = tracking_metrics(rollout)[index]
+        gait = analyze_gait(rollout, index, skip_seconds=skip_seconds, **gait_options)
+        analyses.append(BodyAnalysis(name, meta, tracking, gait))
+    if reference_rollout is None:
+        first = _entries(rollouts)[0]
+        reference_rollout = reference_from_rollout(first[1], first[2])
+    ref_gait, ref_meta = None, None
+    if reference_rollout is not None:
+        ref_meta = _default_meta("reference", reference_rollout, 0)
+        ref_meta.update(metadata.get("reference", {}))
+        ref_gait = analyze_gait(reference_rollout, 0, skip_seconds=skip_seconds, **gait_options)
+    return analyses, ref_gait, ref_meta
+
+
+def write_report(
+    run_dir,
+    rollouts,
+    reference_rollout: Rollout | None = None,
+    metadata: dict | None = None,
+    base: str | None = None,
+    skip_seconds: float = 0.0,
+    title: str | None = None,
+    **gait_options,
+) -> Path:
+    """Write ``report.md``, ``metrics.json``, ``gait_cycle.png`` and ``gait_vs_bmi.png`` in ``run_dir``.
+
+    Args:
+        run_dir: output folder (created).
+        rollouts: one Rollout (each of its N characters is a body, named by ``bodies.names``) or a dict
+            name -> Rollout (a Rollout with N > 1 characters gives bodies "name/body_name").
+        reference_rollout: the retargeted reference clip (its first character is analysed); by default the
+            ``reference_pos`` of the first body, when present.
+        metadata: optional name -> {"height_m"/"height", "mass_kg"/"mass", "bmi", "theta", "preset", ...}
+            overriding what is computed from the bodies; key "reference" for the reference.
+        base: name of the body the highest-BMI body is compared with (default: preset "base", else the
+            lowest-BMI body).
+        skip_seconds: settling period excluded from gait cycles [s].
+        title: report title (default: "Biomechanics report: <clip>").
+        **gait_options: forwarded to :func:`~shapeverse_warp.analysis.gait.analyze_gait`.
+
+    Returns:
+        Path of ``report.md``.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    analyses, ref_gait, ref_meta = analyze_run(
+        rollouts, reference_rollout, metadata, skip_seconds, **gait_options
+    )
+    comparison = literature_comparison(analyses, base)
+    clip = _entries(rollouts)[0][1].clip_name
+
+    plot_gait_cycle(
+        run_dir / GAIT_FIGURE,
+        {a.name: a.gait for a in analyses},
+        ref_gait,
+        title=f"{clip}: one gait cycle per body (mean ± sd over cycles)",
+    )
+    bmi_rows = [{"name": a.name, "bmi": a.meta["bmi"], **_bmi_values(a.gait)} for a in analyses]
+    ref_row = (
+        None if ref_gait is None else {"name": "reference", "bmi": ref_meta["bmi"], **_bmi_values(ref_gait)}
+    )
+    plot_vs_bmi(run_dir / BMI_FIGURE, bmi_rows, ref_row)
+
+    metrics = {
+        "clip": clip,
+        "skip_seconds": skip_seconds,
+        "bodies": {
+            a.name: {
+                "meta": a.meta,
+                "tracking": a.tracking,
+                "gait": _gait_row(a.gait),
+                "gait_summary": a.gait.summary,
+                "mean_knee_curve_deg": _mean_curve(a.gait.knee_curves),
+                "mean_root_curve": _mean_curve(a.gait.root_curves),
+                "mean_com_curve": _mean_curve(a.gait.com_curves),
+            }
+            for a in analyses
+        },
+        "reference": None
+        if ref_gait is None
+        else {
+            "meta": ref_meta,
+            "gait": _gait_row(ref_gait),
+            "gait_summary": ref_gait.summary,
+            "mean_knee_curve_deg": _mean_curve(ref_gait.knee_curves),
+            "mean_root_curve": _mean_curve(ref_gait.root_curves),
+        },
+        "literature": comparison,
+        "figures": {"gait_cycle": GAIT_FIGURE, "gait_vs_bmi": BMI_FIGURE},
+    }
+    atomic_write_text(
+        run_dir / METRICS_FILE, json.dumps(_jsonable(metrics), indent=2, allow_nan=False) + "\n"
+    )
+
+    text = _markdown(
+        title or f"Biomechanics report: {clip}", analyses, ref_gait, ref_meta, comparison, skip_seconds
+    )
+    return atomic_write_text(run_dir / REPORT_FILE, text)
+
+
+def _bmi_values(gait: GaitResult) -> dict:
+    s = gait.summary
+    return {
+        "step_width_m": s["step_width"]["mean"],
+        "step_width_sd": s["step_width"]["sd"],
+        "stance_fraction": s["stance_fraction"]["mean"],
+        "stance_fraction_sd": s["stance_fraction"]["sd"],
+    }
+
+
+_GAIT_COLUMNS = (
+    ("cycles", None, 0, 1.0),
+    ("speed [m/s]", "speed", 2, 1.0),
+    ("cadence [steps/min]", "cadence", 1, 1.0),
+    ("stride length [m]", "stride_length", 2, 1.0),
+    ("step length [m]", "step_length", 2, 1.0),
+    ("step width [cm]", "step_width", 1, 100.0),
+    ("stance [% cycle]", "stance_fraction", 1, 100.0),
+    ("knee at heel contact [°]", "knee_heel_contact_deg", 1, 1.0),
+    ("knee loading peak [°]", "knee_loading_peak_deg", 1, 1.0),
+    ("knee swing peak [°]", "knee_swing_peak_deg", 1, 1.0),
+    ("root excursion [% pelvis h]", "root_excursion", 2, 100.0),
+)
+
+
+def _gait_cells(gait: GaitResult) -> list[str]:
+    cells = []
+    for _, key, digits, scale in _GAIT_COLUMNS:
+        cells.append(str(gait.cycle_count) if key is None else _fmt_pm(gait.summary, key, digits, scale))
+    return cells
+
+
+def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> str:
+    lines = [f"# {title}", ""]
+    lines += [
+        f"{len(analyses)} bodies. Gait cycles run from a left heel strike to the next; the first "
+        f"{skip_seconds:g} s of each rollout and every frame after a termination are excluded. "
+        "Values are mean ± sd across cycles (steps for step length/width). Definitions: "
+        "`docs/REPORT_FORMAT.md`.",
+        "",
+        "## Bodies and tracking",
+        "",
+        "| body | preset | height [m] | mass [kg] | BMI [kg/m²] | θ | success | MPJPE [mm] "
+        "| root-rel. MPJPE [mm] "
+        "| end-eff. err [mm] | COM err [mm] | mean Σ‖τ‖² [N²m²] | mean power [W] | energy [J] | CoT |",
+        "|" + "---|" * 15,
+    ]
+    for a in analyses:
+        m, t = a.meta, a.tracking
+        lines.append(
+            f"| {a.name} | {m.get('preset', '')} | {_fmt(m['height_m'], 3)} | {_fmt(m['mass_kg'], 1)} | "
+            f"{_fmt(m['bmi'], 1)} | {_fmt(m['theta'], 2)} | {_fmt(t['success'], 2)} | "
+            f"{_fmt(t['mpjpe_mm'], 1)} | "
+            f"{_fmt(t['mpjpe_root_relative_mm'], 1)} | {_fmt(t['end_effector_error_mm'], 1)} | "
+            f"{_fmt(t['com_error_mm'], 1)} | {_fmt(t['mean_torque_sq_n2m2'], 0)} | "
+            f"{_fmt(t['mean_power_w'], 1)} | "
+            f"{_fmt(t['energy_j'], 1)} | {_fmt(t['cost_of_transport'], 3)} |"
+        )
+    lines += ["", "## Gait parameters", ""]
+    lines.append("| body | BMI | " + " | ".join(c[0] for c in _GAIT_COLUMNS) + " |")
+    lines.append("|" + "---|" * (len(_GAIT_COLUMNS) + 2))
+    for a in analyses:
+        lines.append(f"| {a.name} | {_fmt(a.meta['bmi'], 1)} | " + " | ".join(_gait_cells(a.gait)) + " |")
+    if ref_gait is not None:
+        lines.append(
+            f"| reference | {_fmt(ref_meta['bmi'], 1)} | " + " | ".join(_gait_cells(ref_gait)) + " |"
+        )
+    sources = sorted({a.gait.contact_source for a in analyses})
+    lines += [
+        "",
+        f'Gait events from: {", ".join(sources)} ("contact" = simulated foot contacts, '
+        '"height" = foot-height threshold).',
+        "",
+    ]
+    lines += [
+        "## Figures",
+        "",
+        f"![Figure 2: normalized root COM displacement and knee flexion over one gait cycle]({GAIT_FIGURE})",
+        "",
+        "Left: pelvis height minus its cycle mean, in % of the body's standing pelvis height. "
+        "Right: left-knee "
+        "flexion (0° = straight). Reference dashed; grey boxes: normal walking (≈15–20° loading response at "
+        "0–15 % of the cycle, ≈60° swing peak at 60–80 %).",
+        "",
+        f"![Step width and stance fraction vs BMI]({BMI_FIGURE})",
+        "",
+        "## Literature directions (Browning & Kram 2007; MacLean et al. 2016)",
+        "",
+    ]
+    if comparison and "high" in comparison[0]:
+        lines.append(
+            f"Computed by comparing the highest-BMI body ({comparison[0]['high']}) with "
+            f"{comparison[0]['low']}."
+        )
+        lines.append("")
+    for item in comparison:
+        lines.append(f"- {item['text']}")
+    lines.append("")
+    return "\n".join(lines)

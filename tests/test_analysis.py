@@ -1,0 +1,427 @@
+"""Gait and tracking metrics on synthetic trajectories with known answers (pure NumPy, no simulator).
+
+The bodies are built by hand (joint offsets along ``skeleton.rest_directions()`` times plausible bone
+lengths, one capsule along each bone); the walker places its feet on a known footstep schedule.
+"""
+
+import numpy as np
+import pytest
+
+from shapeverse_warp.analysis import gait, metrics
+from shapeverse_warp.analysis._common import AnalysisError, quat_rotate
+from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS, body_index, rest_directions
+from shapeverse_warp.io.rollout import Rollout
+
+# Bone length along the body's rest direction [m] and capsule radius [m], adult of ~1.75 m.
+BONE = {
+    "pelvis": (0.10, 0.12),
+    "left_hip": (0.40, 0.07),
+    "left_knee": (0.40, 0.05),
+    "left_ankle": (0.14, 0.045),
+    "left_toe": (0.05, 0.04),
+    "spine1": (0.12, 0.11),
+    "spine2": (0.12, 0.11),
+    "spine3": (0.15, 0.11),
+    "neck": (0.10, 0.05),
+    "head": (0.18, 0.09),
+    "left_collar": (0.12, 0.05),
+    "left_shoulder": (0.28, 0.045),
+    "left_elbow": (0.25, 0.04),
+    "left_wrist": (0.08, 0.035),
+}
+FOOT_RADIUS = 0.045
+HIP_OFFSET = (0.0, 0.09, -0.07)
+COLLAR_OFFSET = (0.0, 0.07, 0.10)
+
+
+def _bone(name):
+    return BONE[name.replace("right_", "left_")]
+
+
+def make_bodies(length_scale=(1.0,), girth_scale=None, names=None) -> BodyBatch:
+    """A hand-built BodyBatch: capsules along the bones, mass = 1000 kg/m³ × capsule volume."""
+    length_scale = np.asarray(length_scale, dtype=np.float64)
+    girth_scale = (
+        np.ones_like(length_scale) if girth_scale is None else np.asarray(girth_scale, dtype=np.float64)
+    )
+    n = length_scale.shape[0]
+    dirs = rest_directions().astype(np.float64)
+    lengths = np.array([_bone(name)[0] for name in BODY_NAMES])
+    radii = np.array([_bone(name)[1] for name in BODY_NAMES])
+    offset = np.zeros((n, BODY_COUNT, 3))
+    for b, name in enumerate(BODY_NAMES):
+        p = BODY_PARENTS[b]
+        if p < 0:
+            continue
+        if name.endswith("_hip"):
+            o = np.array(HIP_OFFSET)
+        elif name.endswith("_collar"):
+            o = np.array(COLLAR_OFFSET)
+        else:
+            o = dirs[p] * lengths[p]
+        if name.startswith("right_") and name.endswith(("_hip", "_collar")):
+            o = o * np.array([1.0, -1.0, 1.0])
+        offset[:, b] = o[None] * length_scale[:, None]
+    leg = lengths[body_index("left_hip")] + lengths[body_index("left_knee")] - HIP_OFFSET[2]
+    offset[:, 0] = np.stack(
+        [np.zeros(n), np.zeros(n), length_scale * leg + FOOT_RADIUS * girth_scale], axis=1
+    )
+    half = np.maximum(0.5 * lengths[None] * length_scale[:, None] - radii[None] * girth_scale[:, None], 0.0)
+    radius = radii[None] * girth_scale[:, None]
+    center = 0.5 * dirs[None] * lengths[None, :, None] * length_scale[:, None, None]
+    volume = np.pi * radius**2 * 2.0 * half + 4.0 / 3.0 * np.pi * radius**3
+    mass = 1000.0 * volume
+    inertia = np.tile(np.eye(3), (n, BODY_COUNT, 1, 1)) * (0.4 * mass * radius**2)[..., None, None]
+    return BodyBatch(
+        betas=np.stack([length_scale - 1.0, girth_scale - 1.0], axis=1),
+        gender=["neutral"] * n,
+        joint_offset=offset,
+        capsule_center=center,
+        capsule_axis=np.tile(dirs, (n, 1, 1)),
+        capsule_half_length=half,
+        capsule_radius=radius,
+        mass=mass,
+        com=center.copy(),
+        inertia=inertia,
+        names=list(names) if names else [f"body_{i}" for i in range(n)],
+    )
+
+
+def yaw_quat(angle):
+    return np.array([0.0, 0.0, np.sin(angle / 2), np.cos(angle / 2)])
+
+
+def knee_profile(phase, loading_peak=18.0, swing_peak=60.0):
+    """Known knee curve [deg] over a cycle: 5° + a loading bump (0-15 %) + a swing bump centred at 70 %."""
+    phase = np.asarray(phase, dtype=np.float64)
+    bump = np.where(phase < 0.15, np.sin(np.pi * np.clip(phase, 0, 0.15) / 0.15), 0.0)
+    return 5.0 + (loading_peak - 5.0) * bump + (swing_peak - 5.0) * np.exp(-(((phase - 0.7) / 0.08) ** 2))
+
+
+def synthetic_walk(
+    bodies,
+    frames=330,
+    fps=60.0,
+    speed=1.2,
+    stride_frames=60,
+    stance_frames=36,
+    step_width=0.20,
+    bob=0.02,
+    loading_peak=18.0,
+    swing_peak=60.0,
+    heading=0.0,
+    with_contact=True,
+):
+    """A kinematic walker for every body: feet planted on a known footstep schedule, known knee curve.
+
+    Left heel strikes at frames k·stride_frames, right ones half a stride later; a foot is in contact for
+    ``stance_frames`` frames from its heel strike. The pelvis moves at ``speed`` along ``heading`` (yaw
+    from +X) and bobs by ``bob`` · cos(4π phase). The left knee's joint_q follows :func:`knee_profile`.
+    """
+    n = bodies.count
+    t = np.arange(frames)
+    stride_time = stride_frames / fps
+    stride_length = speed * stride_time
+    rest = bodies.rest_positions()
+    pos = np.zeros((frames, n, BODY_COUNT, 3))
+    contact = np.zeros((frames, n, 4), dtype=bool)
+    pelvis_z = rest[:, 0, 2]
+    phase_l = (t % stride_frames) / stride_frames
+    local = np.zeros((frames, n, BODY_COUNT, 3))
+    local[:, :, 0, 0] = speed * t[:, None] / fps
+    local[:, :, 0, 2] = pelvis_z[None] + bob * np.cos(4 * np.pi * phase_l)[:, None]
+    local[:, :, :, :] = local[:, :, :1, :] + (rest - rest[:, :1])[None]
+    for s, (side, shift) in enumerate((("left", 0), ("right", stride_frames // 2))):
+        frame = t - shift
+        k = np.floor(frame / stride_frames)
+        in_cycle = frame - k * stride_frames
+        stance = in_cycle < stance_frames
+        land_x = speed * (k * stride_frames + shift) / fps + 0.1  # foot lands 10 cm ahead of the pelvis
+        swing = np.clip((in_cycle - stance_frames + 1) / (stride_frames - stance_frames + 1), 0.0, 1.0)
+        x = np.where(stance, land_x, land_x + stride_length * (0.5 - 0.5 * np.cos(np.pi * swing)))
+        z = np.where(stance, FOOT_RADIUS, FOOT_RADIUS + 0.1 * np.sin(np.pi * swing))
+        y = step_width / 2 if side == "left" else -step_width / 2
+        ankle, toe = body_index(f"{side}_ankle"), body_index(f"{side}_toe")
+        local[:, :, ankle] = np.stack([x, np.full(frames, y), z], axis=1)[:, None]
+        local[:, :, toe] = local[:, :, ankle] + (rest[:, toe] - rest[:, ankle])[None]
+        contact[:, :, 2 * s] = stance[:, None]
+        contact[:, :, 2 * s + 1] = stance[:, None]
+    q = yaw_quat(heading)
+    pos = quat_rotate(q, local)
+    quat = np.tile(q, (frames, n, BODY_COUNT, 1))
+    joint_q = np.zeros((frames, n, BODY_COUNT, 4))
+    joint_q[..., 3] = 1.0
+    kappa = np.radians(knee_profile(phase_l, loading_peak, swing_peak))
+    joint_q[:, :, body_index("left_knee"), 1] = np.sin(kappa / 2)[:, None]
+    joint_q[:, :, body_index("left_knee"), 3] = np.cos(kappa / 2)[:, None]
+    return Rollout(
+        fps=fps,
+        bodies=bodies,
+        body_pos=pos,
+        body_quat=quat,
+        joint_q=joint_q,
+        foot_contact=contact if with_contact else None,
+    )
+
+
+# ------------------------------------------------------------------------------------------------ events
+
+
+def test_contact_events_known_frames():
+    contact = np.zeros(180, dtype=bool)
+    for start in (10, 70, 130):
+        contact[start : start + 30] = True
+    strikes, offs = gait.contact_events(contact)
+    np.testing.assert_array_equal(strikes, [10, 70, 130])
+    np.testing.assert_array_equal(offs, [40, 100, 160])
+
+
+def test_hysteresis_ignores_chatter_between_thresholds():
+    # Foot on the ground (0 m), then noise between on (2 cm) and off (4 cm), lift-off at frame 30.
+    height = np.zeros(50)
+    height[10:30] = np.where(np.arange(20) % 2 == 0, 0.03, 0.01)
+    height[30:] = 0.10
+    flags = gait.contact_from_height(height, 0.02, 0.04)
+    assert flags[:30].all() and not flags[30:].any()
+
+
+def test_short_blips_removed():
+    flags = np.zeros(40, dtype=bool)
+    flags[5:20] = True
+    flags[12] = False  # one-frame gap inside the stance
+    flags[30] = True  # one-frame blip in the swing
+    clean = gait.remove_short_runs(flags, 3)
+    expected = np.zeros(40, dtype=bool)
+    expected[5:20] = True
+    np.testing.assert_array_equal(clean, expected)
+
+
+def test_gait_parameters_of_known_walker():
+    bodies = make_bodies()
+    # 60 frames per stride at 60 Hz: 1 s stride, 120 steps/min; stance 36/60 = 0.6; speed 1.2 m/s.
+    result = gait.analyze_gait(synthetic_walk(bodies, speed=1.2, step_width=0.2))
+    assert result.contact_source == "contact"
+    np.testing.assert_array_equal(result.heel_strikes["left"], [60, 120, 180, 240, 300])
+    np.testing.assert_array_equal(result.heel_strikes["right"], [30, 90, 150, 210, 270])
+    np.testing.assert_array_equal(result.toe_offs["left"], [36, 96, 156, 216, 276])
+    assert result.cycles == [(60, 120), (120, 180), (180, 240), (240, 300)]
+    s = result.summary
+    assert s["stance_fraction"]["mean"] == pytest.approx(0.6)
+    assert s["cadence"]["mean"] == pytest.approx(120.0)
+    assert s["stride_time"]["mean"] == pytest.approx(1.0)
+    assert s["speed"]["mean"] == pytest.approx(1.2)
+    assert s["stride_length"]["mean"] == pytest.approx(1.2)
+    assert s["step_length"]["mean"] == pytest.approx(0.6)
+    assert s["step_width"]["mean"] == pytest.approx(0.2)
+    assert s["step_width"]["sd"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_gait_parameters_independent_of_heading():
+    bodies = make_bodies()
+    # Walking 35° off +X, 100 steps/min (72-frame stride), stance 48/72 = 2/3, step width 0.27 m.
+    walk = synthetic_walk(
+        bodies,
+        speed=0.9,
+        stride_frames=72,
+        stance_frames=48,
+        step_width=0.27,
+        heading=np.radians(35.0),
+        frames=400,
+    )
+    s = gait.analyze_gait(walk).summary
+    assert s["cadence"]["mean"] == pytest.approx(100.0)
+    assert s["stance_fraction"]["mean"] == pytest.approx(2.0 / 3.0)
+    assert s["speed"]["mean"] == pytest.approx(0.9)
+    assert s["step_width"]["mean"] == pytest.approx(0.27)
+    assert s["step_length"]["mean"] == pytest.approx(0.9 * 1.2 / 2)
+
+
+def test_height_fallback_matches_contacts():
+    bodies = make_bodies()
+    with_flags = gait.analyze_gait(synthetic_walk(bodies, frames=320))
+    from_height = gait.analyze_gait(synthetic_walk(bodies, frames=320, with_contact=False))
+    assert from_height.contact_source == "height"
+    for side in ("left", "right"):
+        np.testing.assert_allclose(from_height.heel_strikes[side], with_flags.heel_strikes[side], atol=2)
+    # Lift-off is detected once the foot is above off_height (4 cm): at most a few frames late.
+    assert from_height.mean("stance_fraction") == pytest.approx(0.6, abs=5 / 60)
+
+
+def test_settling_and_termination_exclude_cycles():
+    bodies = make_bodies(length_scale=(1.0, 1.0))
+    walk = synthetic_walk(bodies)
+    walk.done = np.zeros((walk.frame_count, 2), dtype=bool)
+    walk.done[200, 1] = True
+    assert gait.analyze_gait(walk, 0, skip_seconds=1.5).cycles == [(120, 180), (180, 240), (240, 300)]
+    assert gait.analyze_gait(walk, 1).cycles == [(60, 120), (120, 180)]
+
+
+# -------------------------------------------------------------------------------------------------- knee
+
+
+def _leg_rollout(kappa_deg, thigh_deg, yaw=0.0):
+    """Left leg: hip fixed, thigh pitched by thigh_deg about +Y, shank by thigh + knee flexion."""
+    frames = kappa_deg.shape[0]
+    bodies = make_bodies()
+    rest = bodies.rest_positions()[0]
+    pos = np.tile(rest, (frames, 1, 1)).astype(np.float64)
+
+    def down(angle_deg):  # R_y(angle) applied to (0, 0, -1): backward for positive angles
+        a = np.radians(angle_deg)
+        return np.stack([-np.sin(a), np.zeros_like(a), -np.cos(a)], axis=1)
+
+    hip, knee, ankle = (body_index(n) for n in ("left_hip", "left_knee", "left_ankle"))
+    pos[:, knee] = pos[:, hip] + 0.4 * down(thigh_deg)
+    pos[:, ankle] = pos[:, knee] + 0.4 * down(thigh_deg + kappa_deg)
+    thigh_q = np.stack(
+        [
+            np.zeros(frames),
+            np.sin(np.radians(thigh_deg) / 2),
+            np.zeros(frames),
+            np.cos(np.radians(thigh_deg) / 2),
+        ],
+        axis=1,
+    )
+    quat = np.tile(np.array([0.0, 0.0, 0.0, 1.0]), (frames, BODY_COUNT, 1))
+    quat[:, hip] = thigh_q
+    if yaw:
+        qz = yaw_quat(yaw)
+        pos = quat_rotate(qz, pos)
+        # world = yaw ∘ local orientation
+        x1, y1, z1, w1 = qz
+        x2, y2, z2, w2 = np.moveaxis(quat, -1, 0)
+        quat = np.stack(
+            [
+                w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+                w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            ],
+            axis=-1,
+        )
+    return Rollout(fps=60.0, bodies=bodies, body_pos=pos[:, None], body_quat=quat[:, None])
+
+
+@pytest.mark.parametrize("yaw", [0.0, 2.1])
+def test_knee_flexion_from_positions_sinusoid(yaw):
+    t = np.arange(120)
+    kappa = 25.0 + 35.0 * np.sin(2 * np.pi * t / 60.0)  # peaks 60° at frames 15, 75; -10° (hyperext.) at 45
+    thigh = 20.0 * np.sin(2 * np.pi * t / 60.0 + 1.0)
+    flex = gait.knee_flexion(_leg_rollout(kappa, thigh, yaw), 0, "left")
+    np.testing.assert_allclose(flex, kappa, atol=1e-6)
+    peaks = [i for i in range(1, 119) if flex[i] > flex[i - 1] and flex[i] > flex[i + 1]]
+    assert peaks == [15, 75]
+    assert flex[45] == pytest.approx(-10.0, abs=1e-6)
+
+
+def test_knee_flexion_from_joint_q():
+    walk = synthetic_walk(make_bodies())
+    phase = (np.arange(walk.frame_count) % 60) / 60.0
+    np.testing.assert_allclose(gait.knee_flexion(walk), knee_profile(phase), atol=1e-9)
+    result = gait.analyze_gait(walk)
+    # Loading peak: 18° at 7.5 % of the cycle; swing peak: 5 + 55·exp(0) = 60° at 70 %.
+    assert result.mean("knee_loading_peak_deg") == pytest.approx(18.0, abs=0.3)
+    assert result.mean("knee_swing_peak_deg") == pytest.approx(60.0, abs=0.3)
+    assert result.mean("knee_swing_peak_pct") == pytest.approx(70.0, abs=1.0)
+    assert result.mean("knee_heel_contact_deg") == pytest.approx(knee_profile(0.0), abs=1e-6)
+    np.testing.assert_allclose(
+        result.knee_curves, np.tile(knee_profile(np.linspace(0, 1, 101))[None], (4, 1)), atol=1.5
+    )
+
+
+def test_root_displacement_normalized_by_pelvis_height():
+    bodies = make_bodies(length_scale=(0.8, 1.2))
+    walk = synthetic_walk(bodies, bob=0.03)
+    for n in range(2):
+        result = gait.analyze_gait(walk, n)
+        h = bodies.joint_offset[n, 0, 2]
+        # bob·cos(4π phase): excursion 2·bob, divided by the standing pelvis height of that body.
+        assert result.mean("root_excursion") == pytest.approx(0.06 / h, rel=1e-3)
+        np.testing.assert_allclose(result.root_curves.mean(axis=1), 0.0, atol=1e-12)
+        expected = 0.03 * np.cos(4 * np.pi * np.linspace(0, 1, 101)) / h
+        np.testing.assert_allclose(
+            result.root_curves[0] - result.root_curves[0].mean(), expected - expected.mean(), atol=2e-3 / h
+        )
+
+
+def test_whole_body_com_known_masses():
+    pos = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 2.0, 0.0]])
+    quat = np.array([[0, 0, 0, 1.0], yaw_quat(np.pi / 2), [0, 0, 0, 1.0]])
+    mass = np.array([1.0, 3.0, 0.0])
+    com = np.array([[0.0, 0.0, 0.5], [0.2, 0.0, 0.0], [5.0, 5.0, 5.0]])
+    # body 1's COM offset (0.2, 0, 0) yawed 90° -> (0, 0.2, 0); COM = (1·(0,0,1.5) + 3·(1,0.2,1)) / 4.
+    np.testing.assert_allclose(gait.whole_body_com(pos, quat, mass, com), [0.75, 0.15, 1.125], atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------- metrics
+
+
+def test_mpjpe_constant_offset(rng):
+    walk = synthetic_walk(make_bodies(length_scale=(1.0, 1.1)), frames=40)
+    direction = rng.normal(size=3)
+    walk.reference_pos = walk.body_pos + 0.1 * direction / np.linalg.norm(direction)
+    np.testing.assert_allclose(metrics.mpjpe(walk), [100.0, 100.0])
+    np.testing.assert_allclose(metrics.mpjpe(walk, root_relative=True), [0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(metrics.end_effector_error(walk), [100.0, 100.0])
+
+
+def test_end_effector_and_com_errors():
+    walk = synthetic_walk(make_bodies(), frames=40)
+    ref = walk.body_pos.copy()
+    for name in ("left_wrist", "right_wrist"):
+        ref[:, :, body_index(name), 2] += 0.2
+    walk.reference_pos = ref
+    walk.reference_quat = walk.body_quat.copy()
+    # Two of four end effectors off by 200 mm; 2 of 22 bodies off by 200 mm for MPJPE.
+    np.testing.assert_allclose(metrics.end_effector_error(walk), [100.0])
+    np.testing.assert_allclose(metrics.mpjpe(walk), [2 * 200.0 / BODY_COUNT])
+    m = walk.bodies.mass[0]
+    wrists = [body_index("left_wrist"), body_index("right_wrist")]
+    np.testing.assert_allclose(metrics.com_error(walk), [200.0 * m[wrists].sum() / m.sum()])
+
+
+def test_success_and_frames_after_termination():
+    walk = synthetic_walk(make_bodies(length_scale=(1.0, 1.0)), frames=30)
+    walk.reference_pos = walk.body_pos + np.array([0.0, 0.05, 0.0])
+    walk.reference_pos[11:, 1] += 5.0  # garbage after the fall of character 1
+    walk.done = np.zeros((30, 2), dtype=bool)
+    walk.done[10, 1] = True
+    np.testing.assert_array_equal(metrics.success(walk), [1.0, 0.0])
+    np.testing.assert_allclose(metrics.mpjpe(walk), [50.0, 50.0])
+    clean = synthetic_walk(make_bodies(length_scale=(1.0, 1.0)), frames=30)
+    np.testing.assert_allclose(metrics.success_rate([walk, clean]), [1.0, 0.5])
+
+
+def test_effort_and_cost_of_transport():
+    bodies = make_bodies()
+    frames, fps, speed = 61, 60.0, 1.5
+    walk = synthetic_walk(bodies, frames=frames, fps=fps, speed=speed)
+    tau = np.zeros((frames, 1, BODY_COUNT, 3))
+    omega = np.zeros_like(tau)
+    tau[:, :, body_index("left_knee")] = (0.0, 10.0, 0.0)
+    omega[:, :, body_index("left_knee")] = (0.0, 2.0, 0.0)  # +20 W
+    tau[:, :, body_index("right_hip")] = (5.0, 0.0, 0.0)
+    omega[:, :, body_index("right_hip")] = (-1.0, 0.0, 0.0)  # -5 W, counted as |.| = 5 W
+    walk.torque, walk.joint_velocity = tau, omega
+    np.testing.assert_allclose(metrics.mean_torque_squared(walk), [100.0 + 25.0])
+    np.testing.assert_allclose(metrics.mean_power(walk), [25.0])
+    energy = 25.0 * frames / fps  # J
+    distance = speed * (frames - 1) / fps  # m, 1.5 m
+    np.testing.assert_allclose(metrics.energy(walk), [energy])
+    np.testing.assert_allclose(metrics.distance_travelled(walk), [distance])
+    mass = bodies.mass[0].sum()
+    np.testing.assert_allclose(metrics.cost_of_transport(walk), [energy / (mass * 9.81 * distance)])
+    row = metrics.tracking_metrics(walk)[0]
+    assert np.isnan(row["mpjpe_mm"]) and row["mean_power_w"] == pytest.approx(25.0)
+
+
+def test_bad_input_names_the_field():
+    walk = synthetic_walk(make_bodies(), frames=40)
+    walk.foot_contact = np.zeros((40, 1, 3), dtype=bool)
+    with pytest.raises(AnalysisError, match="foot_contact"):
+        gait.analyze_gait(walk)
+    walk = synthetic_walk(make_bodies(), frames=40)
+    walk.body_pos[7, 0, 3, 1] = np.nan
+    with pytest.raises(AnalysisError, match=r"body_pos.*\(7, 0, 3, 1\)"):
+        gait.analyze_gait(walk)
