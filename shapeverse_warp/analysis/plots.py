@@ -65,12 +65,12 @@ def plot_gait_cycle(path, results: dict, reference=None, title: str | None = Non
             ax.fill_between([x0, x1], y0, y1, color="0.6", alpha=0.35, lw=0)
             ax.text(
                 0.5 * (x0 + x1),
-                y1 + 1.5,
-                f"normal {name}",
+                0.5 * (y0 + y1),
+                f"normal\n{name}",
                 ha="center",
-                va="bottom",
-                fontsize=7,
-                color="0.35",
+                va="center",
+                fontsize=6.5,
+                color="0.3",
             )
     for i, (name, result) in enumerate(results.items()):
         color = colors[i % len(colors)]
@@ -131,6 +131,14 @@ def plot_vs_bmi(path, rows: list[dict], reference: dict | None = None) -> Path:
                 capsize=3,
                 color=colors[i % len(colors)],
                 label=row["name"],
+            )
+            ax.annotate(
+                row["name"],
+                (row["bmi"], y * scale),
+                textcoords="offset points",
+                xytext=(6, 4),
+                fontsize=7,
+                color="0.3",
             )
         if reference is not None and np.isfinite(reference.get(key, np.nan)):
             y = reference[key] * scale
