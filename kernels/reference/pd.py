@@ -1,0 +1,38 @@
+"""NumPy twin of :mod:`shapeverse_warp.kernels.pd`."""
+
+import numpy as np
+
+from shapeverse_warp.kernels.reference.math import quat_conj, quat_from_rotvec, quat_mul, quat_to_rotvec
+
+JOINT_FREE, JOINT_SPHERICAL, JOINT_REVOLUTE = 0, 1, 2
+
+
+def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
+              damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action):
+    """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them."""
+    world_count, body_count = action.shape[:2]
+    joint_f = np.zeros(world_count * dof_count)
+    torque = np.zeros((world_count, body_count, 3))
+    for w in range(world_count):
+        for b in range(body_count):
+            qs = w * coord_count + coord_start[b]
+            ds = w * dof_count + dof_start[b]
+            gp, gd = kp[w % kp.shape[0], b], kd[w % kd.shape[0], b]
+            limit = torque_limit[w % torque_limit.shape[0], b]
+            if joint_type[b] == JOINT_SPHERICAL:
+                q = joint_q[qs:qs + 4]
+                omega = joint_qd[ds:ds + 3]
+                q_target = quat_mul(quat_from_rotvec(action[w, b]), ref_joint_q[w, b])
+                spring = np.clip(gp * quat_to_rotvec(quat_mul(q_target, quat_conj(q))), -limit, limit)
+                tau = spring - gd * omega
+                joint_f[ds:ds + 3] = spring if damping_in_solver else tau
+                torque[w, b] = tau
+            elif joint_type[b] == JOINT_REVOLUTE:
+                target = ref_joint_angle[w, b] + action[w, b, 0]
+                spring = np.clip(gp * (target - joint_q[qs]), -limit, limit)
+                tau = spring - gd * joint_qd[ds]
+                joint_f[ds] = spring if damping_in_solver else tau
+                torque[w, b] = [tau, 0.0, 0.0]
+            else:
+                joint_f[ds:ds + 6] = 0.0
+    return joint_f, torque

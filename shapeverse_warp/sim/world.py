@@ -1,0 +1,542 @@
+"""Shape-varied characters in Newton: one world per character, same topology, per-world sizes and masses.
+
+This module (with the rest of ``shapeverse_warp/sim``) is the only place that imports newton. It
+converts between Newton's generalized coordinates and the package's canonical per-body state.
+
+Build path: one template character is built with ``ModelBuilder``, replicated ``world_count`` times in
+one batched pass, finalized, and then every world's sizes, masses, inertias and joint positions are
+written into the model arrays in place (``set_bodies``); the solver is told with
+``notify_model_changed``. The same call rewrites bodies later (per-episode body resampling) without
+rebuilding anything.
+
+Solver: MuJoCo-Warp (``SolverMuJoCo``) on every device. On the CPU it runs on Warp's ``cpu`` device;
+MuJoCo C (``use_mujoco_cpu=True``) simulates only world 0 when worlds are separate, so it is offered
+only as ``solver="mujoco_c"`` with a single world. Every world sits at the origin (separate worlds do
+not collide); display offsets belong to the exporters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.body.skeleton import (
+    BODY_COUNT,
+    BODY_NAMES,
+    BODY_PARENTS,
+    JOINT_FREE,
+    JOINT_REVOLUTE,
+    JOINT_SPHERICAL,
+    SKELETON,
+    joint_axes,
+    joint_types,
+)
+from shapeverse_warp.errors import ConfigError
+from shapeverse_warp.kernels import pd as pd_kernels
+from shapeverse_warp.kernels import sim_state
+from shapeverse_warp.kernels.reference.math import quat_from_axis_angle
+
+
+@dataclass
+class SimConfig:
+    """Physics settings (hydra group ``sim``).
+
+    Attributes:
+        fps: policy / control rate [Hz].
+        substeps: physics substeps per policy frame.
+        solver: "mujoco_warp" (MuJoCo-Warp on the array device) or "mujoco_c" (MuJoCo C; one world).
+        iterations: constraint solver iterations.
+        ls_iterations: line-search iterations.
+        integrator: MuJoCo integrator ("implicitfast" treats joint damping implicitly).
+        cone: friction cone ("pyramidal" or "elliptic").
+        friction: ground and body sliding friction coefficient.
+        armature: joint armature [kg m^2] added to every actuated DOF.
+        self_collision: collide non-adjacent bodies of one character.
+        revolute_as_spherical: make knees, elbows and toes ball joints.
+        nconmax: contacts per world (None: sized from the character).
+        njmax: constraint rows per world (None: sized from the character).
+        use_graph: capture the substep loop in a Warp graph (CUDA; CPU too where Warp supports it).
+    """
+
+    fps: float = 60.0
+    substeps: int = 4
+    solver: str = "mujoco_warp"
+    iterations: int = 20
+    ls_iterations: int = 10
+    integrator: str = "implicitfast"
+    cone: str = "pyramidal"
+    friction: float = 1.0
+    armature: float = 0.02
+    self_collision: bool = True
+    revolute_as_spherical: bool = False
+    nconmax: int | None = None
+    njmax: int | None = None
+    use_graph: bool = True
+
+
+# Anchor PD gains for a 77 kg body (kp [N m/rad], kd [N m s/rad]) and torque limits [N m], by joint group.
+DEFAULT_GAINS = {
+    "leg": (800.0, 80.0, 400.0),
+    "torso": (1000.0, 100.0, 500.0),
+    "arm": (500.0, 50.0, 200.0),
+    "neck": (500.0, 50.0, 150.0),
+    "wrist": (300.0, 30.0, 60.0),
+    "toe": (300.0, 30.0, 80.0),
+}
+
+JOINT_GROUP = {
+    "pelvis": None,
+    "left_hip": "leg", "left_knee": "leg", "left_ankle": "leg", "left_toe": "toe",
+    "right_hip": "leg", "right_knee": "leg", "right_ankle": "leg", "right_toe": "toe",
+    "spine1": "torso", "spine2": "torso", "spine3": "torso", "neck": "neck", "head": "neck",
+    "left_collar": "arm", "left_shoulder": "arm", "left_elbow": "arm", "left_wrist": "wrist",
+    "right_collar": "arm", "right_shoulder": "arm", "right_elbow": "arm", "right_wrist": "wrist",
+}
+
+
+@dataclass
+class ControlConfig:
+    """PD control settings (hydra group ``control``).
+
+    Attributes:
+        gains: group -> (kp, kd, torque_limit) for the base body; groups in ``JOINT_GROUP``.
+        scale_with_subtree_mass: scale kp, kd and limits per joint by m_J / m_J(base body).
+        damping_in_solver: apply the kd term as implicit joint damping in the solver (stable for any kd)
+            instead of explicitly in joint_f; the reported torque includes it either way.
+        action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
+        action_clip: clip raw actions to [-action_clip, action_clip].
+    """
+
+    gains: dict | None = None
+    scale_with_subtree_mass: bool = True
+    damping_in_solver: bool = True
+    action_scale: float = 0.5
+    action_clip: float = 1.0
+
+    def group_gains(self) -> dict:
+        gains = dict(DEFAULT_GAINS)
+        if self.gains:
+            for name, value in self.gains.items():
+                if name not in DEFAULT_GAINS:
+                    raise ConfigError(f"control.gains: unknown joint group {name!r}; groups: {sorted(DEFAULT_GAINS)}")
+                if len(value) != 3 or min(value) < 0:
+                    raise ConfigError(f"control.gains.{name}: expected [kp, kd, torque_limit] >= 0, got {value}")
+                gains[name] = tuple(float(v) for v in value)
+        return gains
+
+
+def _quat_z_to(axis: np.ndarray) -> np.ndarray:
+    """Quaternion (x, y, z, w) rotating +Z onto unit ``axis``; shape (..., 4)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    z = np.array([0.0, 0.0, 1.0])
+    cross = np.cross(z, axis)
+    s = np.linalg.norm(cross, axis=-1)
+    c = axis[..., 2]
+    angle = np.arctan2(s, c)
+    rot_axis = np.where(s[..., None] > 1e-9, cross / np.maximum(s, 1e-12)[..., None], np.array([1.0, 0.0, 0.0]))
+    return quat_from_axis_angle(rot_axis, angle)
+
+
+def _segment_distance(p0, p1, q0, q1) -> float:
+    """Closest distance between segments p0-p1 and q0-q1 (sampled; exact enough for filtering)."""
+    t = np.linspace(0.0, 1.0, 33)
+    a = p0[None] + (p1 - p0)[None] * t[:, None]
+    b = q0[None] + (q1 - q0)[None] * t[:, None]
+    return float(np.min(np.linalg.norm(a[:, None] - b[None], axis=-1)))
+
+
+def rest_overlap_pairs(bodies: BodyBatch, margin: float = 0.01) -> list[tuple[int, int]]:
+    """Body pairs (not parent-child) whose capsules overlap in the rest pose in any character.
+
+    Those pairs are excluded from self-collision: at rest they would push each other apart forever.
+    """
+    pos = bodies.rest_positions()
+    center = pos + bodies.capsule_center
+    half = bodies.capsule_axis * bodies.capsule_half_length[..., None]
+    ends_a, ends_b = center - half, center + half
+    pairs = set()
+    for i in range(BODY_COUNT):
+        for j in range(i + 1, BODY_COUNT):
+            if BODY_PARENTS[j] == i or BODY_PARENTS[i] == j:
+                continue
+            for n in range(bodies.count):
+                gap = _segment_distance(ends_a[n, i], ends_b[n, i], ends_a[n, j], ends_b[n, j])
+                if gap < bodies.capsule_radius[n, i] + bodies.capsule_radius[n, j] + margin:
+                    pairs.add((i, j))
+                    break
+    return sorted(pairs)
+
+
+class CharacterWorlds:
+    """N Newton worlds, one character each, driven by the PD torque kernel.
+
+    Attributes:
+        world_count: number of worlds N.
+        body_count: bodies per character B (22).
+        model, solver, control: the Newton objects.
+        state: current ``newton.State`` (the loop swaps two states; always read this attribute).
+        joint_type: per-body joint type as simulated (Warp int array, (B,)).
+        ref_joint_q: PD reference local rotations (x, y, z, w), shape (N, B) — written by the env.
+        ref_joint_angle: PD reference hinge angles [rad], shape (N, B).
+        action: PD target offsets [rad] (axis-angle for ball joints, x component for hinges), (N, B).
+        torque: last substep's joint torques [N m] (ball: parent frame; hinge: x component), (N, B).
+        kp, kd, torque_limit: per-world gains, shape (N, B).
+        hold_mask: worlds whose root is pinned at ``hold_coords`` (N,) int; hold_coords (N, 7).
+        body_pos, body_quat, body_lin_vel, body_ang_vel, local_q, local_ang_vel: canonical state
+            written by :meth:`read_state`, shape (N, B); see kernels/sim_state.py for meanings and units.
+    """
+
+    def __init__(self, bodies: BodyBatch, sim_cfg: SimConfig | None = None, control_cfg: ControlConfig | None = None,
+                 device=None, base_subtree_mass: np.ndarray | None = None):
+        import newton
+
+        self.cfg = sim_cfg or SimConfig()
+        self.control_cfg = control_cfg or ControlConfig()
+        if self.cfg.substeps < 1:
+            raise ConfigError(f"sim.substeps: must be >= 1, got {self.cfg.substeps}")
+        if self.cfg.fps <= 0:
+            raise ConfigError(f"sim.fps: must be > 0, got {self.cfg.fps}")
+        if self.cfg.solver not in ("mujoco_warp", "mujoco_c"):
+            raise ConfigError(f"sim.solver: expected 'mujoco_warp' or 'mujoco_c', got {self.cfg.solver!r}")
+        if self.cfg.solver == "mujoco_c" and bodies.count != 1:
+            raise ConfigError("sim.solver: 'mujoco_c' simulates only one of several separate worlds; use mujoco_warp")
+        self.device = wp.get_device(device)
+        self.world_count = bodies.count
+        self.body_count = BODY_COUNT
+        self.frame_dt = 1.0 / self.cfg.fps
+        self.sim_dt = self.frame_dt / self.cfg.substeps
+        self._newton = newton
+        self._types_np = joint_types(self.cfg.revolute_as_spherical)
+        self._axes_np = joint_axes()
+
+        template = self._build_template(bodies)
+        builder = newton.ModelBuilder()
+        builder.replicate(template, copy_count=self.world_count)
+        ground_cfg = newton.ModelBuilder.ShapeConfig(mu=self.cfg.friction, density=0.0)
+        builder.add_ground_plane(cfg=ground_cfg)
+        self.model = builder.finalize(device=self.device)
+        self.model.set_gravity((0.0, 0.0, -9.81))
+        self._layout()
+        self._allocate()
+        self.set_bodies(bodies, base_subtree_mass=base_subtree_mass, notify=False)
+        self.state = self.model.state()
+        self._state_next = self.model.state()
+        self.control = self.model.control()
+        self.control.joint_f.zero_()
+        self.solver = self._make_solver()
+        newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state)
+        self._graph = None
+
+    # ------------------------------------------------------------------ building
+
+    def _build_template(self, bodies: BodyBatch):
+        newton = self._newton
+        b = newton.ModelBuilder()
+        shape_cfg = newton.ModelBuilder.ShapeConfig(density=0.0, mu=self.cfg.friction)
+        first = bodies.select([0])
+        links, joints = [], []
+        for i, spec in enumerate(SKELETON):
+            link = b.add_link(
+                mass=float(first.mass[0, i]),
+                com=wp.vec3(*first.com[0, i].tolist()),
+                inertia=wp.mat33(*first.inertia[0, i].reshape(-1).tolist()),
+                lock_inertia=True,
+                label=spec.name,
+            )
+            links.append(link)
+            q_axis = _quat_z_to(first.capsule_axis[0, i])
+            b.add_shape_capsule(
+                link,
+                xform=wp.transform(wp.vec3(*first.capsule_center[0, i].tolist()), wp.quat(*q_axis.tolist())),
+                radius=float(first.capsule_radius[0, i]),
+                half_height=float(first.capsule_half_length[0, i]),
+                cfg=shape_cfg,
+                label=f"{spec.name}_capsule",
+            )
+            jtype = self._types_np[i]
+            if jtype == JOINT_FREE:
+                joints.append(b.add_joint_free(link, label=f"{spec.name}_root"))
+                continue
+            parent_xform = wp.transform(wp.vec3(*first.joint_offset[0, i].tolist()), wp.quat_identity())
+            if jtype == JOINT_SPHERICAL:
+                joints.append(b.add_joint_ball(links[spec.parent], link, parent_xform=parent_xform,
+                                               armature=self.cfg.armature, label=spec.name))
+            else:
+                lo, hi = np.deg2rad(spec.limit_deg)
+                joints.append(b.add_joint_revolute(
+                    links[spec.parent], link, parent_xform=parent_xform, axis=wp.vec3(*spec.axis),
+                    limit_lower=float(lo), limit_upper=float(hi), armature=self.cfg.armature, label=spec.name,
+                ))
+        b.add_articulation(joints, label="character")
+        if self.cfg.self_collision:
+            for i, j in rest_overlap_pairs(bodies):
+                b.add_shape_collision_filter_pair(i, j)
+        else:
+            for i in range(BODY_COUNT):
+                for j in range(i + 1, BODY_COUNT):
+                    b.add_shape_collision_filter_pair(i, j)
+        return b
+
+    def _layout(self):
+        model = self.model
+        n, bc = self.world_count, self.body_count
+        if model.joint_count != n * bc or model.body_count != n * bc:
+            raise RuntimeError(f"unexpected Newton layout: {model.joint_count} joints for {n} worlds")
+        q_start = model.joint_q_start.numpy()
+        qd_start = model.joint_qd_start.numpy()
+        self.coord_count = int(q_start[bc])
+        self.dof_count = int(qd_start[bc])
+        self.coord_start = wp.array(q_start[:bc].astype(np.int32), dtype=int, device=self.device)
+        self.dof_start = wp.array(qd_start[:bc].astype(np.int32), dtype=int, device=self.device)
+        self._dof_start_np = qd_start[:bc]
+        self.joint_type = wp.array(self._types_np, dtype=int, device=self.device)
+        self.joint_axis = wp.array(self._axes_np, dtype=wp.vec3, device=self.device)
+        shape_body = model.shape_body.numpy()
+        self._shape_index = np.full((n, bc), -1, dtype=np.int64)
+        for s, body in enumerate(shape_body):
+            if body >= 0:
+                self._shape_index[body // bc, body % bc] = s
+        if (self._shape_index < 0).any():
+            raise RuntimeError("a body has no capsule shape")
+
+    def _allocate(self):
+        n, bc, dev = self.world_count, self.body_count, self.device
+        self.kp = wp.zeros((n, bc), dtype=float, device=dev)
+        self.kd = wp.zeros((n, bc), dtype=float, device=dev)
+        self.torque_limit = wp.zeros((n, bc), dtype=float, device=dev)
+        self.ref_joint_q = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, bc, 1)), dtype=wp.quat, device=dev)
+        self.ref_joint_angle = wp.zeros((n, bc), dtype=float, device=dev)
+        self.action = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
+        self.torque = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
+        self.hold_mask = wp.zeros(n, dtype=int, device=dev)
+        self.hold_coords = wp.zeros((n, 7), dtype=float, device=dev)
+        self.body_com = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
+        self.root_com = wp.zeros(n, dtype=wp.vec3, device=dev)
+        for name in ("body_pos", "body_lin_vel", "body_ang_vel", "local_ang_vel"):
+            setattr(self, name, wp.zeros((n, bc), dtype=wp.vec3, device=dev))
+        self.body_quat = wp.zeros((n, bc), dtype=wp.quat, device=dev)
+        self.local_q = wp.zeros((n, bc), dtype=wp.quat, device=dev)
+
+    def _make_solver(self):
+        newton = self._newton
+        contacts_per_world = self.cfg.nconmax or 192
+        common = dict(
+            iterations=self.cfg.iterations,
+            ls_iterations=self.cfg.ls_iterations,
+            integrator=self.cfg.integrator,
+            cone=self.cfg.cone,
+        )
+        if self.cfg.solver == "mujoco_c":
+            return newton.solvers.SolverMuJoCo(self.model, use_mujoco_cpu=True, **common)
+        return newton.solvers.SolverMuJoCo(
+            self.model, nconmax=contacts_per_world, njmax=self.cfg.njmax or 4 * contacts_per_world, **common
+        )
+
+    # ------------------------------------------------------------------ per-world parameters
+
+    def set_bodies(self, bodies: BodyBatch, base_subtree_mass: np.ndarray | None = None, notify: bool = True):
+        """Write every world's sizes, masses, inertias, joint positions and gains in place.
+
+        Args:
+            bodies: N bodies, one per world, in world order.
+            base_subtree_mass: m_J of the base body [kg], shape (B,); gains scale by m_J / this. Defaults
+                to the batch mean.
+            notify: tell the solver (False only during construction, before the solver exists).
+        """
+        if bodies.count != self.world_count:
+            raise ValueError(f"set_bodies: {bodies.count} bodies for {self.world_count} worlds")
+        model, n, bc = self.model, self.world_count, self.body_count
+        mass = bodies.mass.reshape(-1).astype(np.float32)
+        inertia = bodies.inertia.reshape(-1, 3, 3).astype(np.float32)
+        model.body_mass.assign(mass)
+        model.body_inv_mass.assign(np.where(mass > 0, 1.0 / np.maximum(mass, 1e-12), 0.0).astype(np.float32))
+        model.body_inertia.assign(inertia)
+        model.body_inv_inertia.assign(np.linalg.inv(inertia.astype(np.float64)).astype(np.float32))
+        model.body_com.assign(bodies.com.reshape(-1, 3).astype(np.float32))
+        self.body_com.assign(bodies.com.astype(np.float32))
+        self.root_com.assign(bodies.com[:, 0].astype(np.float32))
+
+        x_p = model.joint_X_p.numpy().reshape(n, bc, 7)
+        x_p[:, 1:, :3] = bodies.joint_offset[:, 1:]
+        x_p[:, 1:, 3:] = [0.0, 0.0, 0.0, 1.0]
+        model.joint_X_p.assign(x_p.reshape(-1, 7))
+
+        shape_xf = model.shape_transform.numpy()
+        shape_scale = model.shape_scale.numpy()
+        q_axis = _quat_z_to(bodies.capsule_axis)
+        idx = self._shape_index
+        shape_xf[idx, :3] = bodies.capsule_center
+        shape_xf[idx, 3:] = q_axis
+        shape_scale[idx, 0] = bodies.capsule_radius
+        shape_scale[idx, 1] = bodies.capsule_half_length
+        model.shape_transform.assign(shape_xf)
+        model.shape_scale.assign(shape_scale)
+        if getattr(model, "shape_collision_radius", None) is not None:
+            radius = model.shape_collision_radius.numpy()
+            radius[idx] = bodies.capsule_radius + bodies.capsule_half_length
+            model.shape_collision_radius.assign(radius)
+
+        # Gains scaled by the mass each joint carries, relative to the base body.
+        subtree = bodies.subtree_mass
+        base = subtree.mean(axis=0) if base_subtree_mass is None else np.asarray(base_subtree_mass, dtype=np.float64)
+        ratio = subtree / np.maximum(base, 1e-9) if self.control_cfg.scale_with_subtree_mass else np.ones_like(subtree)
+        gains = self.control_cfg.group_gains()
+        kp = np.zeros((n, bc))
+        kd = np.zeros((n, bc))
+        limit = np.zeros((n, bc))
+        for i, name in enumerate(BODY_NAMES):
+            group = JOINT_GROUP[name]
+            if group is None:
+                continue
+            kp[:, i], kd[:, i], limit[:, i] = (np.array(gains[group]) * ratio[:, i : i + 1]).T
+        self.kp.assign(kp.astype(np.float32))
+        self.kd.assign(kd.astype(np.float32))
+        self.torque_limit.assign(limit.astype(np.float32))
+        self._kd_np = kd
+        # Implicit damping: the solver's joint damping carries the kd term.
+        damping = np.zeros((n, self.dof_count))
+        if self.control_cfg.damping_in_solver:
+            for i in range(1, bc):
+                start = self._dof_start_np[i]
+                width = 3 if self._types_np[i] == JOINT_SPHERICAL else 1
+                damping[:, start : start + width] = kd[:, i : i + 1]
+        model.joint_damping.assign(damping.reshape(-1).astype(np.float32))
+
+        # Initial pose: rest T-pose standing at each body's own pelvis height.
+        joint_q = model.joint_q.numpy().reshape(n, self.coord_count)
+        joint_q[:, :3] = bodies.joint_offset[:, 0]
+        joint_q[:, 3:7] = [0.0, 0.0, 0.0, 1.0]
+        model.joint_q.assign(joint_q.reshape(-1))
+        self.bodies = bodies
+        if notify:
+            flags = self._newton.ModelFlags
+            self.solver.notify_model_changed(
+                flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_PROPERTIES | flags.SHAPE_PROPERTIES
+                | flags.JOINT_DOF_PROPERTIES
+            )
+            self._graph = None
+
+    # ------------------------------------------------------------------ state I/O
+
+    def set_state(self, world_mask: wp.array, root_pos: wp.array, root_lin_vel: wp.array, local_q: wp.array,
+                  local_ang_vel: wp.array):
+        """Set the state of masked worlds from the canonical state (no host round trip).
+
+        Args:
+            world_mask: (N,) int, nonzero for worlds to write.
+            root_pos: pelvis joint position [m], (N,) vec3.
+            root_lin_vel: pelvis joint (frame origin) velocity [m/s], (N,) vec3.
+            local_q: local joint rotations, root = world rotation, (N, B) quat.
+            local_ang_vel: joint angular velocities in the parent frame, root = world, (N, B) vec3 [rad/s].
+        """
+        wp.launch(
+            sim_state.set_joint_state_kernel,
+            dim=(self.world_count, self.body_count),
+            inputs=[self.joint_type, self.joint_axis, self.coord_start, self.dof_start, self.coord_count,
+                    self.dof_count, self.root_com, world_mask, root_pos, root_lin_vel, local_q, local_ang_vel],
+            outputs=[self.state.joint_q, self.state.joint_qd],
+            device=self.device,
+        )
+        self._newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
+
+    def read_state(self):
+        """Fill the canonical state arrays (body_pos, body_quat, ..., local_ang_vel) from the engine."""
+        wp.launch(
+            sim_state.get_body_state_kernel,
+            dim=(self.world_count, self.body_count),
+            inputs=[self.joint_type, self.joint_axis, self.coord_start, self.dof_start, self.coord_count,
+                    self.dof_count, self.body_com, self.state.body_q, self.state.body_qd, self.state.joint_q,
+                    self.state.joint_qd],
+            outputs=[self.body_pos, self.body_quat, self.body_lin_vel, self.body_ang_vel, self.local_q,
+                     self.local_ang_vel],
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------------ stepping
+
+    def _pd(self):
+        wp.launch(
+            pd_kernels.pd_torque_kernel,
+            dim=(self.world_count, self.body_count),
+            inputs=[self.joint_type, self.coord_start, self.dof_start, self.coord_count, self.dof_count,
+                    self.kp, self.kd, self.torque_limit, int(self.control_cfg.damping_in_solver),
+                    self.state.joint_q, self.state.joint_qd, self.ref_joint_q, self.ref_joint_angle, self.action],
+            outputs=[self.control.joint_f, self.torque],
+            device=self.device,
+        )
+
+    def _substeps(self):
+        for _ in range(self.cfg.substeps):
+            self._pd()
+            self.solver.step(self.state, self._state_next, self.control, None, self.sim_dt)
+            self.state, self._state_next = self._state_next, self.state
+            wp.launch(
+                sim_state.hold_root_kernel,
+                dim=self.world_count,
+                inputs=[self.coord_count, self.dof_count, self.hold_mask, self.hold_coords],
+                outputs=[self.state.joint_q, self.state.joint_qd],
+                device=self.device,
+            )
+
+    def step(self):
+        """Advance one policy frame (``substeps`` physics steps with PD every substep)."""
+        # An even number of swaps returns the same State objects to the same names, so a captured graph
+        # (which records array addresses) stays valid across replays.
+        if self.cfg.use_graph and self.cfg.substeps % 2 == 0 and self._graph_supported():
+            if self._graph is None:
+                with wp.ScopedCapture(device=self.device) as capture:
+                    self._substeps()
+                self._graph = capture.graph
+            wp.capture_launch(self._graph)
+        else:
+            self._substeps()
+
+    def _graph_supported(self) -> bool:
+        if self.cfg.solver == "mujoco_c":
+            return False
+        return self.device.is_cuda or self.device.is_cpu
+
+    def capture_step_graph(self, extra=None):
+        """Capture one policy frame plus ``extra()`` (more launches, e.g. observations) into a graph."""
+        with wp.ScopedCapture(device=self.device) as capture:
+            self._substeps()
+            if extra is not None:
+                extra()
+        return capture.graph
+
+    # ------------------------------------------------------------------ read-back for checks
+
+    def solver_body_mass(self) -> np.ndarray:
+        """Per-world body masses as the solver holds them [kg], shape (N, B)."""
+        mjw = self.solver.mjw_model
+        mass = mjw.body_mass.numpy()
+        return self._solver_body_table(mass)
+
+    def solver_geom_size(self) -> np.ndarray:
+        """Per-world capsule (radius, half-length) as the solver holds them [m], shape (N, B, 2)."""
+        size = self.solver.mjw_model.geom_size.numpy()
+        to_newton = self.solver.mjc_geom_to_newton_shape.numpy()
+        out = np.zeros((self.world_count, self.body_count, 2))
+        for w in range(to_newton.shape[0]):
+            for g in range(to_newton.shape[1]):
+                shape = to_newton[w, g]
+                if shape < 0:
+                    continue
+                hit = np.argwhere(self._shape_index == shape)
+                if len(hit):
+                    world, body = hit[0]
+                    out[world, body] = size[w % size.shape[0], g, :2]
+        return out
+
+    def _solver_body_table(self, values):
+        to_newton = self.solver.mjc_body_to_newton.numpy()
+        out = np.zeros((self.world_count, self.body_count))
+        for w in range(to_newton.shape[0]):
+            for mb in range(to_newton.shape[1]):
+                body = to_newton[w, mb]
+                if body >= 0:
+                    out[body // self.body_count, body % self.body_count] = values[w % values.shape[0], mb]
+        return out
