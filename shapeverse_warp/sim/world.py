@@ -28,7 +28,6 @@ from shapeverse_warp.body.skeleton import (
     BODY_NAMES,
     BODY_PARENTS,
     JOINT_FREE,
-    JOINT_REVOLUTE,
     JOINT_SPHERICAL,
     SKELETON,
     joint_axes,

@@ -1,0 +1,226 @@
+"""NumPy twin of :mod:`shapeverse_warp.kernels.retarget`: clip sampling and per-body reference FK.
+
+These functions are also the host-side implementation used by :class:`shapeverse_warp.motion.MotionClip`
+(sampling) and by the analysis helpers. Quaternions are x, y, z, w. Shapes: ``F`` clip frames, ``B`` bodies,
+``N`` environments.
+
+Clip time model (the kernel implements exactly the same):
+
+* A clip of ``F`` frames at ``fps`` has duration ``T = (F - 1) / fps``.
+* Looping clips: ``k = floor(t / T)`` whole cycles have passed, the phase ``t - k T`` is sampled between
+  frames (slerp for rotations, lerp for the root position), then the cycle map is applied ``k`` times. The
+  cycle map ``M`` takes the first frame's root onto the last frame's: ``M(x) = R(ψ) (x - p0) + pL`` in the
+  ground plane and ``M(q) = R_z(ψ) q`` for the root rotation, with ``p0``, ``pL`` the first and last root
+  positions and ``ψ`` the heading change over the cycle. ``k`` may be negative (inverse map).
+* Non-looping clips clamp ``t`` to ``[0, T]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shapeverse_warp.kernels.reference import math as rm
+
+
+def cycle_parameters(root_pos, root_rot):
+    """Cycle map of a looping clip: (heading change ψ [rad], first root position p0, last root position pL).
+
+    Args:
+        root_pos: root positions [m], shape (F, 3).
+        root_rot: root rotations (x, y, z, w), shape (F, 4).
+    """
+    psi = float(rm.heading_angle(root_rot[-1]) - rm.heading_angle(root_rot[0]))
+    psi = (psi + np.pi) % (2.0 * np.pi) - np.pi
+    return psi, np.asarray(root_pos[0], dtype=np.float64), np.asarray(root_pos[-1], dtype=np.float64)
+
+
+def cycle_transform(k, psi, p0, pl):
+    """``M^k`` as (yaw [rad], xy offset (3,)) so that ``M^k(x) = R_z(yaw) x + offset``.
+
+    Iterated as the kernel does (``|k|`` steps), exact for any heading change.
+    """
+    yaw = 0.0
+    offset = np.zeros(3)
+    if k >= 0:
+        step_yaw, step_p_from, step_p_to = psi, p0, pl
+    else:
+        step_yaw, step_p_from, step_p_to = -psi, pl, p0
+    rot = rm.quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), step_yaw)
+    for _ in range(abs(int(k))):
+        # x -> R (x - a) + b applied after (R_acc x + o): R (R_acc x + o - a) + b.
+        o = offset - np.array([step_p_from[0], step_p_from[1], 0.0])
+        offset = rm.quat_rotate(rot, o) + np.array([step_p_to[0], step_p_to[1], 0.0])
+        yaw += step_yaw
+    return yaw, offset
+
+
+def sample_clip(joint_rot, root_pos, fps, loop, times):
+    """Sample a clip at arbitrary times.
+
+    Args:
+        joint_rot: local joint rotations (x, y, z, w), body 0 = root rotation in the world, shape (F, B, 4).
+        root_pos: root (pelvis joint) positions [m], shape (F, 3).
+        fps: frame rate [Hz].
+        loop: whether the clip loops (root drift accumulates over cycles).
+        times: sample times [s], shape (S,).
+
+    Returns:
+        (root_pos (S, 3) [m], joint_rot (S, B, 4)) with the root rotation (body 0) including cycle yaw.
+    """
+    joint_rot = np.asarray(joint_rot, dtype=np.float64)
+    root_pos = np.asarray(root_pos, dtype=np.float64)
+    times = np.atleast_1d(np.asarray(times, dtype=np.float64))
+    frame_count = joint_rot.shape[0]
+    duration = (frame_count - 1) / fps
+    psi, p0, pl = cycle_parameters(root_pos, joint_rot[:, 0])
+    out_pos = np.empty((len(times), 3))
+    out_rot = np.empty((len(times),) + joint_rot.shape[1:])
+    for s, t in enumerate(times):
+        k = 0
+        if frame_count < 2 or duration <= 0.0:
+            out_pos[s] = root_pos[0]
+            out_rot[s] = joint_rot[0]
+            continue
+        if loop:
+            k = int(np.floor(t / duration))
+            phase = t - k * duration
+        else:
+            phase = min(max(t, 0.0), duration)
+        f = phase * fps
+        i0 = min(int(np.floor(f)), frame_count - 2)
+        w = min(max(f - i0, 0.0), 1.0)
+        rot = rm.quat_slerp(joint_rot[i0], joint_rot[i0 + 1], np.full(joint_rot.shape[1], w))
+        pos = (1.0 - w) * root_pos[i0] + w * root_pos[i0 + 1]
+        if k != 0:
+            yaw, offset = cycle_transform(k, psi, p0, pl)
+            qz = rm.quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw)
+            pos = rm.quat_rotate(qz, pos) + offset
+            rot[0] = rm.quat_mul(qz, rot[0])
+        out_pos[s] = pos
+        out_rot[s] = rot
+    return out_pos, out_rot
+
+
+def forward_kinematics(parents, joint_offset, root_pos, joint_rot):
+    """World body positions and rotations from local rotations.
+
+    Args:
+        parents: parent index per body, shape (B,), -1 for the root.
+        joint_offset: joint position in the parent frame at rest [m], shape (B, 3).
+        root_pos: root position [m], shape (3,).
+        joint_rot: local rotations (x, y, z, w), body 0 in the world, shape (B, 4).
+
+    Returns:
+        (body_pos (B, 3) [m], body_quat (B, 4)).
+    """
+    body_count = len(parents)
+    pos = np.zeros((body_count, 3))
+    quat = np.zeros((body_count, 4))
+    for b in range(body_count):
+        p = parents[b]
+        if p < 0:
+            pos[b] = root_pos
+            quat[b] = joint_rot[b]
+        else:
+            pos[b] = pos[p] + rm.quat_rotate(quat[p], joint_offset[b])
+            quat[b] = rm.quat_mul(quat[p], joint_rot[b])
+    return pos, quat
+
+
+def lowest_point(body_pos, body_quat, capsule_center, capsule_axis, capsule_half_length, capsule_radius):
+    """Lowest z [m] of a character's capsules; inputs (B, 3), (B, 4), (B, 3), (B, 3), (B,), (B,)."""
+    center = body_pos + rm.quat_rotate(body_quat, capsule_center)
+    axis = rm.quat_rotate(body_quat, capsule_axis)
+    reach = np.abs(axis[:, 2]) * capsule_half_length + capsule_radius
+    return float(np.min(center[:, 2] - reach))
+
+
+def root_height_offsets(clip_joint_rot, clip_root_pos, parents, joint_offset, capsule_center, capsule_axis,
+                        capsule_half_length, capsule_radius, leg_scale):
+    """Per-body root height offset [m], shape (Nb,): makes the lowest capsule point over the clip z = 0.
+
+    Every frame of the clip is posed (no cycle map) with the root at ``leg_scale * clip_root_pos``.
+    Body arrays have a leading (Nb,) axis; ``leg_scale`` is (Nb,).
+    """
+    body_total = joint_offset.shape[0]
+    out = np.zeros(body_total)
+    for i in range(body_total):
+        lowest = np.inf
+        for f in range(clip_joint_rot.shape[0]):
+            pos, quat = forward_kinematics(parents, joint_offset[i], leg_scale[i] * clip_root_pos[f],
+                                           clip_joint_rot[f])
+            lowest = min(lowest, lowest_point(pos, quat, capsule_center[i], capsule_axis[i],
+                                              capsule_half_length[i], capsule_radius[i]))
+        out[i] = -lowest
+    return out
+
+
+def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, parents, joint_offset, mass, com,
+                       leg_scale, root_height_offset, end_effectors, times):
+    """Twin of ``evaluate_reference_kernel``: reference state of every env at its clip time.
+
+    Args:
+        clip_joint_rot: (F, B, 4); clip_root_pos: (F, 3) [m]; fps [Hz]; loop: bool.
+        parents: (B,); joint_offset: (Nb, B, 3) [m]; mass: (Nb, B) [kg]; com: (Nb, B, 3) body-frame COM [m].
+        leg_scale: (Nb,) root translation scale; root_height_offset: (Nb,) [m].
+        end_effectors: body indices, (E,).
+        times: clip time per env [s], (N,). Env ``e`` uses body ``e % Nb``.
+
+    Returns:
+        dict of body_pos (N, B, 3), body_quat (N, B, 4), body_lin_vel (N, B, 3) [m/s],
+        body_ang_vel (N, B, 3) [rad/s], joint_q (N, B, 4), joint_ang_vel (N, B, 3) [rad/s],
+        com (N, 3) [m], end_effector_pos (N, E, 3) [m].
+    """
+    times = np.asarray(times, dtype=np.float64)
+    env_count = len(times)
+    body_count = len(parents)
+    body_total = joint_offset.shape[0]
+    duration = (clip_joint_rot.shape[0] - 1) / fps
+    half = 0.5 / fps
+    out = {
+        "body_pos": np.zeros((env_count, body_count, 3)),
+        "body_quat": np.zeros((env_count, body_count, 4)),
+        "body_lin_vel": np.zeros((env_count, body_count, 3)),
+        "body_ang_vel": np.zeros((env_count, body_count, 3)),
+        "joint_q": np.zeros((env_count, body_count, 4)),
+        "joint_ang_vel": np.zeros((env_count, body_count, 3)),
+        "com": np.zeros((env_count, 3)),
+        "end_effector_pos": np.zeros((env_count, len(end_effectors), 3)),
+    }
+    for e, t in enumerate(times):
+        i = e % body_total
+        t_lo, t_hi = t - half, t + half
+        if not loop:
+            t_lo, t_hi = min(max(t_lo, 0.0), duration), min(max(t_hi, 0.0), duration)
+        dt = t_hi - t_lo
+        (root, rot), (root_lo, rot_lo), (root_hi, rot_hi) = (
+            (r[0][0], r[1][0]) for r in (sample_clip(clip_joint_rot, clip_root_pos, fps, loop, [x])
+                                         for x in (t, t_lo, t_hi))
+        )
+        scale = leg_scale[i]
+        lift = np.array([0.0, 0.0, root_height_offset[i]])
+        pos, quat = forward_kinematics(parents, joint_offset[i], scale * root + lift, rot)
+        lin = np.zeros((body_count, 3))
+        ang = np.zeros((body_count, 3))
+        rel = np.zeros((body_count, 3))
+        if dt > 0.0:
+            rel = rm.angular_velocity(rot_lo, rot_hi, dt)
+        for b in range(body_count):
+            p = parents[b]
+            if p < 0:
+                lin[b] = scale * (root_hi - root_lo) / dt if dt > 0.0 else 0.0
+                ang[b] = rel[b]
+            else:
+                arm = rm.quat_rotate(quat[p], joint_offset[i, b])
+                ang[b] = ang[p] + rm.quat_rotate(quat[p], rel[b])
+                lin[b] = lin[p] + np.cross(ang[p], arm)
+        centers = pos + rm.quat_rotate(quat, com[i])
+        out["body_pos"][e] = pos
+        out["body_quat"][e] = quat
+        out["body_lin_vel"][e] = lin
+        out["body_ang_vel"][e] = ang
+        out["joint_q"][e] = rot
+        out["joint_ang_vel"][e] = rel
+        out["com"][e] = (mass[i][:, None] * centers).sum(axis=0) / mass[i].sum()
+        out["end_effector_pos"][e] = pos[np.asarray(end_effectors)]
+    return out
