@@ -46,6 +46,7 @@ def write_preview_png(
     gap_m: float = 0.3,
     ghost: bool = True,
     dpi: int = 110,
+    max_width_in: float = 16.0,
     title: str | None = None,
     names=None,
 ) -> Path:
@@ -60,7 +61,8 @@ def write_preview_png(
             ``"overlay"`` (drawn where they are).
         gap_m: gap between side-by-side characters [m].
         ghost: draw the reference ghosts (dashed outlines) when the source has them.
-        dpi: resolution.
+        dpi: resolution [pixels per inch].
+        max_width_in: the filmstrip wraps onto more rows beyond this width [in].
         title: figure title (default: character count and frame rate).
         names: legend names per character (default: the rollout's or the stage's names).
 
@@ -100,15 +102,15 @@ def write_preview_png(
     if not np.all(np.isfinite(ends)):
         raise ExportError(f"{path}: capsule positions are not finite")
 
-    # Per-character horizontal shift: constant over the panels so relative progress stays visible.
-    lo = (ends[..., 0].min(axis=(2, 3)) - radius.max(axis=1)[None]).min(axis=0)  # (N,) relative extents
-    hi = (ends[..., 0].max(axis=(2, 3)) + radius.max(axis=1)[None]).max(axis=0)
-    root_x = ends[:, :, 0, :, 0].mean(axis=(0, 2))  # mean pelvis x per character
+    # Per-character horizontal shift, constant over the panels so relative progress stays visible:
+    # the widest character (about its own pelvis, in any drawn frame) plus a gap.
+    root_x = ends[:, :, 0, :, 0].mean(axis=-1)  # (F, N) pelvis x
+    reach = radius.max(axis=1)[None]  # (1, N)
+    rel = ends[..., 0] - root_x[:, :, None, None]
+    width = float(np.max(rel.max(axis=(2, 3)) + reach) - np.min(rel.min(axis=(2, 3)) - reach))
     shift = np.zeros(character_count)
     if layout == "side_by_side":
-        width = np.max((hi - root_x)[None] - (lo - root_x)[None]) if character_count else 1.0
-        width = min(width, 2.5)  # a long walk must not push characters apart indefinitely
-        shift = np.arange(character_count) * (width + gap_m) - root_x
+        shift = np.arange(character_count) * (width + gap_m) - root_x.mean(axis=0)
     z_top = float(np.max(ends[..., 1]) + radius.max()) + 0.1
     z_bottom = min(-0.05, float(np.min(ends[..., 1]) - radius.max()) - 0.05)
 
@@ -119,11 +121,18 @@ def write_preview_png(
         panel_x.append((float((xs - r).min()), float((xs + r).max())))
     span = max(x1 - x0 for x0, x1 in panel_x) + 0.3
     panel_h = z_top - z_bottom
-    fig_w = max(4.0, frame_total * 2.2 * span / panel_h + 0.5)
-    fig = Figure(figsize=(min(fig_w, 24.0), 3.6))
+    panel_in = 2.6  # panel height [in]
+    panel_w = panel_in * span / panel_h + 0.35
+    columns = min(frame_total, max(1, int(max_width_in // panel_w)))
+    rows = -(-frame_total // columns)
+    fig = Figure(
+        figsize=(max(4.0, columns * panel_w + 0.4), rows * (panel_in + 0.6) + 0.7), layout="constrained"
+    )
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, frame_total, squeeze=False)
-    for f, ax in enumerate(axes[0]):
+    axes = fig.subplots(rows, columns, squeeze=False).reshape(-1)
+    for ax in axes[frame_total:]:
+        ax.set_visible(False)
+    for f, ax in enumerate(axes[:frame_total]):
         x0, x1 = panel_x[f]
         mid = 0.5 * (x0 + x1)
         order = np.dstack(np.unravel_index(np.argsort(-depth[f], axis=None), depth[f].shape))[0]
@@ -169,12 +178,15 @@ def write_preview_png(
         ax.set_title(f"t = {frame / segments.fps:.2f} s (frame {frame})", fontsize=8)
         ax.tick_params(labelsize=6)
         ax.set_xlabel("x [m]", fontsize=7)
-        if f == 0:
+        if f % columns == 0:
             ax.set_ylabel("z [m]", fontsize=7)
-    handles = [Patch(facecolor=segments.colors[n], label=segments.names[n]) for n in range(character_count)]
-    fig.legend(handles=handles, loc="lower center", ncol=min(character_count, 6), fontsize=7, frameon=False)
+    labels = [str(name) for name in segments.names]
+    labels = [f"{name} ({n})" if labels.count(name) > 1 else name for n, name in enumerate(labels)]
+    handles = [Patch(facecolor=segments.colors[n], label=labels[n]) for n in range(character_count)]
+    fig.legend(
+        handles=handles, loc="outside lower center", ncol=min(character_count, 6), fontsize=7, frameon=False
+    )
     fig.suptitle(title or f"side view, {character_count} characters, {segments.fps:g} Hz", fontsize=9)
-    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
     with atomic_output(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     return Path(path).expanduser()
