@@ -1,0 +1,555 @@
+"""``OnPolicyRunner``: collects rollouts from a VecEnv, runs PPO, logs, checkpoints and resumes.
+
+One iteration: ``num_steps_per_env`` env steps with the current policy (normalizer frozen), GAE, the
+normalizer commit, one PPO update, logging, and a checkpoint every ``save_interval`` iterations.
+
+Files in ``log_dir`` (rank 0 only):
+    checkpoints/model_<iteration>.pt   full training state (see ``save``), written to a temporary name,
+                                       fsynced, then renamed
+    checkpoints/latest                 text: the file name of the newest complete checkpoint, replaced
+                                       atomically after that checkpoint is on disk
+    metrics.csv                        one row per iteration, one column per logged scalar
+    events.out.tfevents.*              the same scalars for TensorBoard
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import random
+import tempfile
+import time
+import warnings
+from collections import deque
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from shapeverse_warp.errors import CheckpointError
+from shapeverse_warp.rl.distributed import DistributedContext
+from shapeverse_warp.rl.networks import ActorCritic
+from shapeverse_warp.rl.normalizer import EmpiricalNormalizer
+from shapeverse_warp.rl.ppo import PPO, PPOConfig
+from shapeverse_warp.rl.storage import RolloutStorage
+from shapeverse_warp.rl.vec_env import VecEnv
+
+CHECKPOINT_FORMAT = 1
+LATEST_NAME = "latest"
+
+
+# ----------------------------------------------------------------------------------------------- files
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Calls ``write(file)`` on a temporary file next to ``path``, fsyncs it, then renames it to ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as file:
+            write(file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        if os.path.exists(tmp_name):
+            os.unlink(tmp_name)
+        raise
+    _fsync_dir(path.parent)
+
+
+def resolve_checkpoint(path_or_dir: str | Path) -> Path:
+    """A checkpoint file from a file path, a run directory (uses ``checkpoints/latest``) or a checkpoints
+    directory (uses ``latest``). Raises CheckpointError when nothing is found."""
+    path = Path(path_or_dir)
+    if path.is_file():
+        return path
+    for directory in (path / "checkpoints", path):
+        pointer = directory / LATEST_NAME
+        if pointer.is_file():
+            name = pointer.read_text().strip()
+            target = directory / name
+            if not target.is_file():
+                raise CheckpointError(f"{pointer}: points to {name!r}, which does not exist")
+            return target
+    raise CheckpointError(f"{path}: no checkpoint file and no checkpoints/{LATEST_NAME} pointer")
+
+
+def _read_checkpoint(path: Path, device: torch.device | str) -> dict:
+    try:
+        data = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # torch raises many types for unreadable files
+        raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(data, dict) or "model" not in data or "num_obs" not in data:
+        raise CheckpointError(f"{path}: not a shapeverse_warp PPO checkpoint (missing 'model'/'num_obs')")
+    return data
+
+
+# ----------------------------------------------------------------------------------------- RNG states
+def _rng_state(device: torch.device) -> dict:
+    np_state = np.random.get_state()
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": {"keys": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
+                  "has_gauss": int(np_state[3]), "cached_gaussian": float(np_state[4])},
+        "python": random.getstate(),
+    }
+    if device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
+
+
+def _set_rng_state(state: dict, device: torch.device) -> None:
+    torch.set_rng_state(state["torch"].cpu())
+    numpy_state = state["numpy"]
+    np.random.set_state(("MT19937", numpy_state["keys"].cpu().numpy().astype(np.uint32), numpy_state["pos"],
+                         numpy_state["has_gauss"], numpy_state["cached_gaussian"]))
+    python_state = state["python"]
+    random.setstate((python_state[0], tuple(python_state[1]), python_state[2]))
+    if device.type == "cuda" and "cuda" in state:
+        torch.cuda.set_rng_state(state["cuda"].cpu(), device)
+
+
+def seed_everything(seed: int) -> None:
+    """Seeds Python's, NumPy's and torch's global generators."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+# -------------------------------------------------------------------------------------------- metrics
+class MetricsCSV:
+    """``metrics.csv``: one row per iteration, one column per scalar.
+
+    The header is taken from the first row. A key that appears later extends the header: the file is
+    rewritten (atomically) with the new column, earlier rows leaving it empty. Keys missing from a row are
+    left empty. On resume, rows beyond the resumed iteration (logged after the checkpoint) are dropped.
+    """
+
+    def __init__(self, path: Path, resume_iteration: int | None = None):
+        self.path = path
+        self.columns: list[str] = []
+        if path.is_file():
+            with open(path, newline="") as file:
+                reader = csv.DictReader(file)
+                self.columns = list(reader.fieldnames or [])
+                rows = list(reader)
+            if resume_iteration is not None:
+                kept = [row for row in rows if row.get("iteration", "") != ""
+                        and int(float(row["iteration"])) <= resume_iteration]
+                if len(kept) != len(rows):
+                    self._rewrite(kept)
+
+    def _rewrite(self, rows: list[dict]) -> None:
+        def write(file):
+            text = _TextWriter(file)
+            writer = csv.DictWriter(text, fieldnames=self.columns, restval="", extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
+        _atomic_write(self.path, write)
+
+    def append(self, row: dict[str, Any]) -> None:
+        new_columns = [key for key in row if key not in self.columns]
+        if new_columns:
+            rows = []
+            if self.path.is_file():
+                with open(self.path, newline="") as file:
+                    rows = list(csv.DictReader(file))
+            self.columns += new_columns
+            self._rewrite(rows)
+        with open(self.path, "a", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=self.columns, restval="", extrasaction="ignore")
+            writer.writerow({key: _format(value) for key, value in row.items()})
+
+
+class _TextWriter:
+    """Lets csv write text into a binary file object."""
+
+    def __init__(self, binary):
+        self.binary = binary
+
+    def write(self, text: str) -> int:
+        return self.binary.write(text.encode())
+
+
+def _format(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def _scalar(value) -> torch.Tensor | float:
+    if isinstance(value, torch.Tensor):
+        return value.detach().float().mean()
+    return float(value)
+
+
+# --------------------------------------------------------------------------------------------- runner
+class OnPolicyRunner:
+    """Trains an :class:`ActorCritic` on a VecEnv with PPO.
+
+    Args:
+        env: a :class:`shapeverse_warp.rl.vec_env.VecEnv`.
+        ppo_cfg: hyperparameters.
+        log_dir: run directory for checkpoints and logs; None writes nothing (``save`` still works).
+        device: torch device of the networks and storage (normally ``env.device``).
+        seed: seed of the global generators (rank r uses seed + r).
+        distributed: a :class:`DistributedContext` for data-parallel training, or None.
+        progress_bar: show a tqdm bar (rank 0 only).
+    """
+
+    def __init__(self, env: VecEnv, ppo_cfg: PPOConfig, log_dir: str | Path | None = None,
+                 device: str | torch.device = "cpu", seed: int = 0,
+                 distributed: DistributedContext | None = None, progress_bar: bool = True):
+        self.env = env
+        self.cfg = ppo_cfg.validate()
+        self.device = torch.device(device)
+        self.seed = int(seed)
+        self.distributed = distributed
+        self.rank = distributed.rank if distributed is not None else 0
+        self.world_size = distributed.world_size if distributed is not None else 1
+        self.is_main = self.rank == 0
+        self.log_dir = Path(log_dir) if log_dir is not None else None
+        self.progress_bar = progress_bar
+        seed_everything(self.seed + self.rank)
+
+        self.num_obs = int(env.num_obs)
+        self.num_actions = int(env.num_actions)
+        cfg = self.cfg
+        self.actor_critic = ActorCritic(self.num_obs, self.num_actions, cfg.actor_hidden_dims,
+                                        cfg.critic_hidden_dims, cfg.activation, cfg.init_noise_std)
+        self.actor_critic.to(self.device)
+        self.normalizer = EmpiricalNormalizer(self.num_obs, clip=cfg.obs_clip).to(self.device)
+        if distributed is not None and distributed.world_size > 1:
+            distributed.broadcast_module(self.actor_critic)
+            distributed.broadcast_module(self.normalizer)
+        self.ppo = PPO(self.actor_critic, cfg, distributed)
+        self.storage = RolloutStorage(cfg.num_steps_per_env, env.num_envs, self.num_obs, self.num_actions,
+                                      self.device)
+        self.iteration = 0
+        self._obs: torch.Tensor | None = None
+        self._episode_return = torch.zeros(env.num_envs, device=self.device)
+        self._episode_length = torch.zeros(env.num_envs, device=self.device)
+        self._recent_returns: deque[float] = deque(maxlen=100)
+        self._recent_lengths: deque[float] = deque(maxlen=100)
+        self._writer = None
+        self._metrics: MetricsCSV | None = None
+        self._resumed_iteration: int | None = None
+        self._start_time = time.time()
+
+    # ---------------------------------------------------------------------------------- helpers
+    def _normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.normalizer(obs) if self.cfg.normalize_observations else obs
+
+    def _initial_obs(self) -> torch.Tensor:
+        if self._obs is None:
+            self._obs = self.env.reset()
+        if self.cfg.normalize_observations and float(self.normalizer.count) == 0.0:
+            # Fresh run: start the statistics from the first observations so the first rollout is normalized.
+            self.normalizer.update(self._obs, self.distributed)
+        return self._obs
+
+    def _open_logs(self) -> None:
+        if not self.is_main or self.log_dir is None or self._writer is not None:
+            return
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._writer = SummaryWriter(str(self.log_dir))
+        self._metrics = MetricsCSV(self.log_dir / "metrics.csv", self._resumed_iteration)
+
+    def close(self) -> None:
+        """Flushes and closes the TensorBoard writer."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    # ------------------------------------------------------------------------------------ rollout
+    @torch.no_grad()
+    def _collect(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        cfg = self.cfg
+        policy = self.actor_critic
+        storage = self.storage
+        storage.clear()
+        log_sums: dict[str, torch.Tensor | float] = {}
+        episode_sums: dict[str, torch.Tensor | float] = {}
+        step_rewards = torch.zeros((), device=self.device)
+        finished_returns = torch.zeros(cfg.num_steps_per_env, self.env.num_envs, device=self.device)
+        finished_lengths = torch.zeros_like(finished_returns)
+        finished_mask = torch.zeros(cfg.num_steps_per_env, self.env.num_envs, dtype=torch.bool,
+                                    device=self.device)
+        for t in range(cfg.num_steps_per_env):
+            obs_norm = self._normalize(obs)
+            actions, log_probs, mean, std = policy.act(obs_norm)
+            values = policy.evaluate(obs_norm)
+            if cfg.normalize_observations:
+                self.normalizer.accumulate(obs)
+            next_obs, rewards, dones, extras = self.env.step(actions)
+            rewards = rewards.to(self.device, torch.float32).reshape(-1)
+            dones = dones.to(self.device).reshape(-1).bool()
+
+            self._episode_return += rewards
+            self._episode_length += 1
+            finished_returns[t] = self._episode_return
+            finished_lengths[t] = self._episode_length
+            finished_mask[t] = dones
+            self._episode_return.masked_fill_(dones, 0.0)
+            self._episode_length.masked_fill_(dones, 0.0)
+            step_rewards += rewards.mean()
+
+            stored_rewards = rewards
+            time_outs = extras.get("time_outs")
+            if cfg.bootstrap_time_outs and time_outs is not None:
+                time_outs = time_outs.to(self.device).reshape(-1).to(torch.float32)
+                if "final_obs" in extras:
+                    bootstrap_values = policy.evaluate(self._normalize(extras["final_obs"].to(self.device)))
+                else:
+                    bootstrap_values = values
+                stored_rewards = rewards + cfg.gamma * bootstrap_values * time_outs
+            storage.add(obs_norm, actions, log_probs, values, mean, std, stored_rewards, dones)
+
+            for key, value in extras.get("log", {}).items():
+                log_sums[key] = log_sums.get(key, 0.0) + _scalar(value)
+            for key, value in extras.get("episode", {}).items():
+                episode_sums[key] = episode_sums.get(key, 0.0) + _scalar(value)
+            # Clone: the env may overwrite its observation buffer in place on the next step.
+            obs = next_obs.to(self.device).clone()
+
+        last_values = policy.evaluate(self._normalize(obs))
+        storage.compute_returns(last_values, cfg.gamma, cfg.lam,
+                                normalize_advantages=cfg.advantage_normalization == "batch")
+        self._recent_returns.extend(finished_returns[finished_mask].tolist())
+        self._recent_lengths.extend(finished_lengths[finished_mask].tolist())
+
+        steps = cfg.num_steps_per_env
+        log = {f"env/{key}": float(value) / steps for key, value in log_sums.items()}
+        log.update({f"episode_env/{key}": float(value) / steps for key, value in episode_sums.items()})
+        log["reward/step_mean"] = float(step_rewards) / steps
+        return obs, log
+
+    # ----------------------------------------------------------------------------------- training
+    def learn(self, num_iterations: int, save_interval: int = 50) -> None:
+        """Runs ``num_iterations`` more iterations; checkpoints every ``save_interval`` and at the end."""
+        from tqdm import tqdm
+
+        obs = self._initial_obs()
+        self._open_logs()
+        first = self.iteration
+        last = first + int(num_iterations)
+        bar = tqdm(total=int(num_iterations), desc="PPO", unit="it", dynamic_ncols=True,
+                   disable=not (self.progress_bar and self.is_main))
+        samples_per_iteration = self.cfg.num_steps_per_env * self.env.num_envs * self.world_size
+        try:
+            while self.iteration < last:
+                start = time.time()
+                self.actor_critic.train()
+                obs, log = self._collect(obs)
+                collect_time = time.time() - start
+                if self.cfg.normalize_observations:
+                    self.normalizer.commit(self.distributed)
+                learn_start = time.time()
+                losses = self.ppo.update(self.storage)
+                learn_time = time.time() - learn_start
+                self.iteration += 1
+                self._obs = obs
+
+                iteration_time = collect_time + learn_time
+                row: dict[str, Any] = {"iteration": self.iteration}
+                row.update(log)
+                row["episode/return_mean"] = (float(np.mean(self._recent_returns)) if self._recent_returns
+                                              else "")
+                row["episode/length_mean"] = (float(np.mean(self._recent_lengths)) if self._recent_lengths
+                                              else "")
+                row.update(losses)
+                row["perf/samples_per_s"] = samples_per_iteration / max(iteration_time, 1e-9)
+                row["perf/collect_s"] = collect_time
+                row["perf/learn_s"] = learn_time
+                row["perf/total_s"] = time.time() - self._start_time
+                self._log(row)
+                bar.set_postfix(reward=f"{row['episode/return_mean']:.3g}" if row["episode/return_mean"] != ""
+                                else "-", sps=f"{row['perf/samples_per_s']:.0f}")
+                bar.update(1)
+                if save_interval and self.iteration % save_interval == 0 and self.iteration < last:
+                    self._save_to_log_dir()
+            self._save_to_log_dir()
+        finally:
+            bar.close()
+            if self._writer is not None:
+                self._writer.flush()
+
+    def _log(self, row: dict[str, Any]) -> None:
+        self.last_metrics = row
+        if not self.is_main:
+            return
+        if self._writer is not None:
+            for key, value in row.items():
+                if key != "iteration" and isinstance(value, (int, float)):
+                    self._writer.add_scalar(key, value, self.iteration)
+        if self._metrics is not None:
+            self._metrics.append(row)
+
+    # -------------------------------------------------------------------------------- checkpoints
+    def _save_to_log_dir(self) -> None:
+        if self.log_dir is None:
+            return
+        checkpoint_dir = self.log_dir / "checkpoints"
+        path = checkpoint_dir / f"model_{self.iteration}.pt"
+        self.save(path)
+        if self.is_main:
+            _atomic_write(checkpoint_dir / LATEST_NAME, lambda file: file.write(f"{path.name}\n".encode()))
+
+    def _rank_state(self) -> dict:
+        env_state = None
+        if hasattr(self.env, "state_dict"):
+            env_state = self.env.state_dict()
+        return {"rng": _rng_state(self.device), "env": env_state,
+                "episode_return": self._episode_return.cpu().clone(),
+                "episode_length": self._episode_length.cpu().clone()}
+
+    def save(self, path: str | Path) -> None:
+        """Writes the full training state to ``path`` (atomically, rank 0 only; every rank must call it).
+
+        Contents: model, optimizer, normalizer, iteration, learning rate, config, obs/action sizes, world
+        size, and per rank its RNG states (torch, CUDA, NumPy, Python) and env state.
+        """
+        rank_state = self._rank_state()
+        if self.distributed is not None and self.distributed.world_size > 1:
+            rank_states = self.distributed.all_gather_object(rank_state)
+        else:
+            rank_states = [rank_state]
+        if not self.is_main:
+            return
+        data = {
+            "format": CHECKPOINT_FORMAT,
+            "iteration": self.iteration,
+            "num_obs": self.num_obs,
+            "num_actions": self.num_actions,
+            "model": self.actor_critic.state_dict(),
+            "optimizer": self.ppo.optimizer.state_dict(),
+            "normalizer": self.normalizer.state_dict(),
+            "learning_rate": self.ppo.learning_rate,
+            "ppo_cfg": asdict(self.cfg),
+            "world_size": self.world_size,
+            "rank_states": rank_states,
+        }
+        _atomic_write(Path(path), lambda file: torch.save(data, file))
+
+    def load(self, path: str | Path, strict_obs: bool = True) -> dict:
+        """Loads a checkpoint written by ``save``; returns its contents.
+
+        Restores model, optimizer, normalizer, iteration and learning rate, and this rank's RNG and env
+        states (rank r takes the state saved by rank r; ranks the checkpoint does not have are re-seeded
+        with seed + r and reset their envs), so a run resumes exactly, with the same or another number of
+        ranks.
+
+        Args:
+            path: checkpoint file.
+            strict_obs: when False, a checkpoint with another observation size is accepted as a warm start:
+                every tensor whose shape matches is loaded (hidden and output layers, log-std); the input
+                layers, normalizer, optimizer, RNG and env state keep their fresh values.
+
+        Raises:
+            CheckpointError: unreadable file, or an action size (or, with strict_obs, observation size)
+                different from this runner's, naming the file and both sizes.
+        """
+        path = Path(path)
+        data = _read_checkpoint(path, self.device)
+        if int(data["num_actions"]) != self.num_actions:
+            raise CheckpointError(f"{path}: num_actions is {data['num_actions']} in the checkpoint but "
+                                  f"{self.num_actions} in this env")
+        if int(data["num_obs"]) != self.num_obs:
+            if strict_obs:
+                raise CheckpointError(f"{path}: num_obs is {data['num_obs']} in the checkpoint but "
+                                      f"{self.num_obs} in this env")
+            own = self.actor_critic.state_dict()
+            matching = {k: v for k, v in data["model"].items() if k in own and own[k].shape == v.shape}
+            self.actor_critic.load_state_dict(matching, strict=False)
+            warnings.warn(f"{path}: num_obs {data['num_obs']} != {self.num_obs}; loaded {len(matching)} of "
+                          f"{len(own)} tensors as a warm start", stacklevel=2)
+            return data
+        try:
+            self.actor_critic.load_state_dict(data["model"])
+            self.normalizer.load_state_dict(data["normalizer"])
+            self.ppo.optimizer.load_state_dict(data["optimizer"])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise CheckpointError(f"{path}: does not fit this network ({exc})") from exc
+        self.ppo.set_learning_rate(float(data["learning_rate"]))
+        self.iteration = int(data["iteration"])
+        self._resumed_iteration = self.iteration
+
+        rank_states = data.get("rank_states", [])
+        self._obs = None
+        if self.rank < len(rank_states):
+            state = rank_states[self.rank]
+            _set_rng_state(state["rng"], self.device)
+            if state.get("env") is not None and hasattr(self.env, "load_state_dict"):
+                try:
+                    self.env.load_state_dict(state["env"])
+                    self._obs = (self.env.get_observations() if hasattr(self.env, "get_observations")
+                                 else None)
+                except (ValueError, KeyError, RuntimeError) as exc:
+                    warnings.warn(f"{path}: env state not restored ({exc}); envs are reset", stacklevel=2)
+            if self._obs is not None:
+                self._obs = self._obs.to(self.device).clone()
+                self._episode_return.copy_(state["episode_return"].to(self.device))
+                self._episode_length.copy_(state["episode_length"].to(self.device))
+        else:
+            seed_everything(self.seed + self.rank)
+        return data
+
+    def resume(self, path_or_dir: str | Path) -> Path:
+        """Resumes from a checkpoint file or a run directory (its ``checkpoints/latest``); returns the file
+        loaded."""
+        path = resolve_checkpoint(path_or_dir)
+        self.load(path, strict_obs=True)
+        return path
+
+
+# ------------------------------------------------------------------------------------------ evaluation
+def load_policy(path: str | Path, device: str | torch.device = "cpu"):
+    """Loads a checkpoint for evaluation.
+
+    Returns:
+        (policy, normalizer, meta): ``policy(obs) -> actions`` maps raw observations (B, num_obs) to the
+        deterministic actions μ(normalize(obs)) (B, num_actions) without gradients; ``normalizer`` is the
+        checkpoint's :class:`EmpiricalNormalizer` (already applied by ``policy``); ``meta`` holds
+        num_obs, num_actions, iteration, world_size, ppo_cfg and the path.
+    """
+    path = Path(path)
+    device = torch.device(device)
+    data = _read_checkpoint(path, device)
+    known = {f.name for f in fields(PPOConfig)}
+    cfg = PPOConfig(**{k: v for k, v in data.get("ppo_cfg", {}).items() if k in known})
+    actor_critic = ActorCritic(int(data["num_obs"]), int(data["num_actions"]), cfg.actor_hidden_dims,
+                               cfg.critic_hidden_dims, cfg.activation, cfg.init_noise_std).to(device)
+    normalizer = EmpiricalNormalizer(int(data["num_obs"]), clip=cfg.obs_clip).to(device)
+    try:
+        actor_critic.load_state_dict(data["model"])
+        normalizer.load_state_dict(data["normalizer"])
+    except (RuntimeError, KeyError) as exc:
+        raise CheckpointError(f"{path}: does not fit its own config ({exc})") from exc
+    actor_critic.eval()
+    use_normalizer = cfg.normalize_observations
+
+    @torch.no_grad()
+    def policy(obs: torch.Tensor) -> torch.Tensor:
+        obs = obs.to(device, torch.float32)
+        return actor_critic.act_inference(normalizer(obs) if use_normalizer else obs)
+
+    meta = {"path": str(path), "num_obs": int(data["num_obs"]), "num_actions": int(data["num_actions"]),
+            "iteration": int(data["iteration"]), "world_size": int(data.get("world_size", 1)),
+            "ppo_cfg": cfg}
+    return policy, normalizer, meta
