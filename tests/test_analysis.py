@@ -42,9 +42,7 @@ def _bone(name):
 def make_bodies(length_scale=(1.0,), girth_scale=None, names=None) -> BodyBatch:
     """A hand-built BodyBatch: capsules along the bones, mass = 1000 kg/m³ × capsule volume."""
     length_scale = np.asarray(length_scale, dtype=np.float64)
-    girth_scale = (
-        np.ones_like(length_scale) if girth_scale is None else np.asarray(girth_scale, dtype=np.float64)
-    )
+    girth_scale = np.ones_like(length_scale) if girth_scale is None else np.asarray(girth_scale, dtype=np.float64)
     n = length_scale.shape[0]
     dirs = rest_directions().astype(np.float64)
     lengths = np.array([_bone(name)[0] for name in BODY_NAMES])
@@ -64,9 +62,7 @@ def make_bodies(length_scale=(1.0,), girth_scale=None, names=None) -> BodyBatch:
             o = o * np.array([1.0, -1.0, 1.0])
         offset[:, b] = o[None] * length_scale[:, None]
     leg = lengths[body_index("left_hip")] + lengths[body_index("left_knee")] - HIP_OFFSET[2]
-    offset[:, 0] = np.stack(
-        [np.zeros(n), np.zeros(n), length_scale * leg + FOOT_RADIUS * girth_scale], axis=1
-    )
+    offset[:, 0] = np.stack([np.zeros(n), np.zeros(n), length_scale * leg + FOOT_RADIUS * girth_scale], axis=1)
     half = np.maximum(0.5 * lengths[None] * length_scale[:, None] - radii[None] * girth_scale[:, None], 0.0)
     radius = radii[None] * girth_scale[:, None]
     center = 0.5 * dirs[None] * lengths[None, :, None] * length_scale[:, None, None]
@@ -112,12 +108,15 @@ def synthetic_walk(
     swing_peak=60.0,
     heading=0.0,
     with_contact=True,
+    ik_legs=False,
 ):
     """A kinematic walker for every body: feet planted on a known footstep schedule, known knee curve.
 
     Left heel strikes at frames k·stride_frames, right ones half a stride later; a foot is in contact for
     ``stance_frames`` frames from its heel strike. The pelvis moves at ``speed`` along ``heading`` (yaw
-    from +X) and bobs by ``bob`` · cos(4π phase). The left knee's joint_q follows :func:`knee_profile`.
+    from +X) and bobs by ``bob`` · cos(4π phase). The left knee's joint_q follows :func:`knee_profile`;
+    with ``ik_legs`` the knee bodies are instead placed by two-link IK between hip and ankle (bending
+    forward), so the knee angle is only in the positions (joint_q is then None).
     """
     n = bodies.count
     t = np.arange(frames)
@@ -147,6 +146,12 @@ def synthetic_walk(
         local[:, :, toe] = local[:, :, ankle] + (rest[:, toe] - rest[:, ankle])[None]
         contact[:, :, 2 * s] = stance[:, None]
         contact[:, :, 2 * s + 1] = stance[:, None]
+    if ik_legs:
+        feet = [body_index(name) for name in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
+        upper = np.setdiff1d(np.arange(BODY_COUNT), feet)
+        local[:, :, upper, 2] -= 0.06  # crouch a little so the feet stay within reach
+        for side in ("left", "right"):
+            _place_knee(local, *(body_index(f"{side}_{j}") for j in ("hip", "knee", "ankle")), bodies)
     q = yaw_quat(heading)
     pos = quat_rotate(q, local)
     quat = np.tile(q, (frames, n, BODY_COUNT, 1))
@@ -160,8 +165,26 @@ def synthetic_walk(
         bodies=bodies,
         body_pos=pos,
         body_quat=quat,
-        joint_q=joint_q,
+        joint_q=None if ik_legs else joint_q,
         foot_contact=contact if with_contact else None,
+    )
+
+
+def _place_knee(local, hip, knee, ankle, bodies):
+    """Two-link IK in the sagittal (x-z) plane: knee in front of the hip-ankle line."""
+    thigh = np.linalg.norm(bodies.joint_offset[:, knee], axis=-1)[None]
+    shank = np.linalg.norm(bodies.joint_offset[:, ankle], axis=-1)[None]
+    d_vec = local[:, :, ankle] - local[:, :, hip]
+    d = np.linalg.norm(d_vec, axis=-1)
+    if np.any(d >= thigh + shank):
+        raise ValueError("synthetic walker: foot out of reach")
+    u = d_vec / d[..., None]
+    forward = np.array([1.0, 0.0, 0.0])
+    n = forward - (u @ forward)[..., None] * u
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    alpha = np.arccos((thigh**2 + d**2 - shank**2) / (2 * thigh * d))
+    local[:, :, knee] = local[:, :, hip] + thigh[..., None] * (
+        np.cos(alpha)[..., None] * u + np.sin(alpha)[..., None] * n
     )
 
 
@@ -343,6 +366,24 @@ def test_root_displacement_normalized_by_pelvis_height():
         np.testing.assert_allclose(
             result.root_curves[0] - result.root_curves[0].mean(), expected - expected.mean(), atol=2e-3 / h
         )
+
+
+def test_knee_from_positions_matches_law_of_cosines():
+    bodies = make_bodies(length_scale=(1.0, 1.15))
+    walk = synthetic_walk(bodies, speed=0.6, ik_legs=True, heading=np.radians(-50.0), with_contact=False)
+    assert walk.joint_q is None
+    for n in range(2):
+        pos = walk.body_pos[:, n]
+        hip, knee, ankle = (body_index(f"left_{j}") for j in ("hip", "knee", "ankle"))
+        l1, l2 = np.linalg.norm(bodies.joint_offset[n, [knee, ankle]], axis=-1)
+        d = np.linalg.norm(pos[:, ankle] - pos[:, hip], axis=-1)
+        expected = 180.0 - np.degrees(np.arccos((l1**2 + l2**2 - d**2) / (2 * l1 * l2)))
+        flex = gait.knee_flexion(walk, n)
+        np.testing.assert_allclose(flex, expected, atol=1e-6)
+        assert flex.min() > 0.0 and flex.max() > 20.0
+        result = gait.analyze_gait(walk, n)
+        assert result.contact_source == "height" and result.cycle_count >= 3
+        assert result.mean("cadence") == pytest.approx(120.0, abs=2.0)
 
 
 def test_whole_body_com_known_masses():

@@ -9,7 +9,7 @@ Definitions (``docs/REPORT_FORMAT.md`` has the full list):
 * Gait cycle: left heel strike to the next left heel strike, resampled to 101 points (0..100 %).
 * Knee flexion [deg], 0 = straight, positive = flexion: from ``joint_q`` of the knee (rotation about the
   hinge axis +Y) when present, else the signed angle between the thigh (hip -> knee) and the shank
-  (knee -> ankle), signed about the thigh frame's +Y axis.
+  (knee -> ankle), negative when the bend is about the thigh frame's -Y axis (hyperextension).
 * Normalized root COM displacement: pelvis height minus its mean over the cycle, divided by the standing
   pelvis height of that body (``BodyBatch.joint_offset[n, 0, 2]``): a dimensionless fraction, comparable
   across body sizes (reported in % of standing pelvis height).
@@ -155,7 +155,10 @@ def knee_flexion(rollout, character: int = 0, side: str = "left") -> np.ndarray:
     thigh = pos[:, knee] - pos[:, hip]
     shank = pos[:, ankle] - pos[:, knee]
     lateral = quat_rotate(rollout.body_quat[:, character, hip], np.array([0.0, 1.0, 0.0]))
-    sin_part = np.einsum("ti,ti->t", np.cross(thigh, shank), lateral)
+    cross = np.cross(thigh, shank)
+    # Magnitude: the 3-D angle between the bones; sign: hyperextension bends about -Y of the thigh frame.
+    sign = np.where(np.einsum("ti,ti->t", cross, lateral) < 0.0, -1.0, 1.0)
+    sin_part = sign * np.linalg.norm(cross, axis=1)
     cos_part = np.einsum("ti,ti->t", thigh, shank)
     return np.degrees(np.arctan2(sin_part, cos_part))
 
