@@ -48,7 +48,7 @@ def shape_param(
     """Parameter p of env's body: features · coef[g, :, p] + Σ_k β_(2+k) · components[k, p]."""
     b0 = betas[env, 0]
     b1 = betas[env, 1]
-    value = float(0.0)
+    value = wp.float32(0.0)
     for f in range(FEATURE_COUNT):
         value += shape_feature(f, b0, b1) * coef[g, f, p]
     for k in range(betas.shape[1] - 2):

@@ -1,0 +1,87 @@
+"""β from measurements: solve (β0, β1) so the body has a given height and mass (or BMI).
+
+Height is :meth:`BodyBatch.height` (rest-pose capsule extent) [m]; mass is the total mass [kg]. Solved by
+Newton's method on the shape space (two unknowns, two equations), starting from the reference-stats guess.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.body.shape_space import BETA_LIMIT, GENDERS, ShapeSpace, default_shape_space
+from shapeverse_warp.body.skeleton import BODY_PARENTS
+from shapeverse_warp.errors import BodyError
+
+
+def _height_mass(space: ShapeSpace, betas: np.ndarray, gender_index: int) -> np.ndarray:
+    """(height [m], mass [kg]) per row of β (N, 2), evaluated with the NumPy twin (no Warp launch)."""
+    from shapeverse_warp.kernels.reference.body import eval_bodies
+
+    n = betas.shape[0]
+    out = eval_bodies(space.coef, space.components, BODY_PARENTS, betas, np.full(n, gender_index))
+    out.pop("subtree_mass")
+    batch = BodyBatch(betas=betas, gender=[GENDERS[gender_index]] * n, **out)
+    return np.stack([batch.height(), batch.total_mass], axis=-1)
+
+
+def _positive(name: str, value) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise BodyError(f"{name}: {value!r} is not a number") from None
+    if not np.isfinite(x) or x <= 0.0:
+        raise BodyError(f"{name}: {value!r} must be a positive finite number")
+    return x
+
+
+def betas_from_measurements(height_m, mass_kg=None, bmi=None, gender="neutral",
+                            space: ShapeSpace | None = None) -> np.ndarray:
+    """β = (β0, β1) of the body with this height and mass (or BMI).
+
+    Args:
+        height_m: standing height [m] (rest-pose capsule extent).
+        mass_kg: total mass [kg]; give exactly one of ``mass_kg`` and ``bmi``.
+        bmi: body-mass index [kg/m²].
+        gender: "male", "female" or "neutral".
+        space: shape space (default: the shipped one).
+
+    Returns:
+        β, shape (2,), float64.
+
+    Raises:
+        BodyError: bad values, or a body the shape space cannot reach within |β| ≤ 3.
+    """
+    space = space or default_shape_space()
+    height = _positive("height", height_m)
+    if (mass_kg is None) == (bmi is None):
+        raise BodyError("mass/bmi: give exactly one of mass and bmi with height")
+    mass = _positive("mass", mass_kg) if mass_kg is not None else _positive("bmi", bmi) * height**2
+    if gender not in GENDERS:
+        raise BodyError(f"gender: {gender!r} is not one of {', '.join(GENDERS)}")
+    g = GENDERS.index(gender)
+    mu_h, sd_h, bmi_med, sd_ln = space.stats[g]
+    target = np.array([height, mass])
+    beta = np.array([(height - mu_h) / sd_h, (np.log(mass / height**2) - np.log(bmi_med)) / sd_ln])
+    beta = np.clip(beta, -2.0 * BETA_LIMIT, 2.0 * BETA_LIMIT)
+    step = 1e-4
+    for _ in range(30):
+        probe = np.stack([beta, beta + [step, 0.0], beta + [0.0, step]])
+        values = _height_mass(space, probe, g)
+        residual = values[0] - target
+        if abs(residual[0]) < 1e-5 and abs(residual[1]) < 1e-4:
+            break
+        jac = (values[1:] - values[0]).T / step
+        try:
+            delta = np.linalg.solve(jac, residual)
+        except np.linalg.LinAlgError:
+            break
+        beta = np.clip(beta - delta, -2.0 * BETA_LIMIT, 2.0 * BETA_LIMIT)
+    final = _height_mass(space, beta[None], g)[0]
+    what = f"height {height:g} m, mass {mass:.1f} kg (BMI {mass / height**2:.1f}), gender {gender}"
+    if np.any(np.abs(beta) > BETA_LIMIT + 1e-6):
+        raise BodyError(f"height/mass: {what} is outside the shape space (needs β ≈ {np.round(beta, 2).tolist()}, "
+                        f"supported |β| ≤ {BETA_LIMIT:g})")
+    if abs(final[0] - height) > 1e-3 or abs(final[1] - mass) > 0.05:
+        raise BodyError(f"height/mass: {what} is unreachable (closest: {final[0]:.3f} m, {final[1]:.1f} kg)")
+    return beta

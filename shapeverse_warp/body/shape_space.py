@@ -1,0 +1,303 @@
+"""The shape space: β → capsule bodies, from the shipped data file (no anny, no torch at run time).
+
+β0 = stature and β1 = girth, each in standard deviations of a reference adult distribution, per gender:
+
+* β0 = (height − μ_h) / σ_h, height = :meth:`BodyBatch.height` (rest-pose capsule extent) [m];
+* β1 = (ln BMI − ln BMI_med) / σ_lnBMI, BMI = total mass / height² [kg/m²] (adult BMI is right-skewed,
+  so its log is the near-normal variable);
+* β2… (optional) = principal components of what (stature, BMI) leave unexplained, each scaled so β_k = 1
+  is one standard deviation of the seeded population.
+
+Every capsule parameter is a quadratic polynomial of (β0, β1) per gender, fitted by
+``scripts/build_shape_space.py`` on a seeded anny population. ``neutral`` is the mean of the male and female
+coefficients. The evaluation runs in the Warp kernel ``kernels/body.py`` (launcher: :func:`eval_bodies`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+
+import numpy as np
+
+from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.body.fit import DENSITY_KG_M3
+from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS
+from shapeverse_warp.errors import BodyError
+
+FORMAT_VERSION = 1
+DEFAULT_PATH = os.path.join(os.path.dirname(__file__), "data", f"shape_space_v{FORMAT_VERSION}.npz")
+GENDERS = ("male", "female", "neutral")
+BETA_LIMIT = 3.0
+"""Supported |β| (population standard deviations)."""
+
+REFERENCE_STATS = {
+    # gender: (stature mean [m], stature std [m], BMI median [kg/m²], std of ln BMI)
+    "male": (1.75, 0.075, 23.5, 0.20),
+    "female": (1.62, 0.070, 23.5, 0.20),
+}
+REFERENCE_STATS["neutral"] = tuple(
+    0.5 * (a + b) for a, b in zip(REFERENCE_STATS["male"], REFERENCE_STATS["female"])
+)
+"""Reference adult distribution that gives β its units (round figures typical of adult surveys)."""
+
+PARAM_COUNT = 12 * BODY_COUNT
+SLICES = {
+    "joint_offset": slice(0, 3 * BODY_COUNT),
+    "capsule_center": slice(3 * BODY_COUNT, 6 * BODY_COUNT),
+    "capsule_axis": slice(6 * BODY_COUNT, 9 * BODY_COUNT),
+    "capsule_half_length": slice(9 * BODY_COUNT, 10 * BODY_COUNT),
+    "capsule_radius": slice(10 * BODY_COUNT, 11 * BODY_COUNT),
+    "mass": slice(11 * BODY_COUNT, 12 * BODY_COUNT),
+}
+"""Layout of the flat parameter vector (P = 264), shared with kernels/body.py."""
+
+
+def flatten_fit(fit) -> np.ndarray:
+    """A :class:`~shapeverse_warp.body.fit.CapsuleFit` as the flat parameter vector, shape (P,)."""
+    return np.concatenate(
+        [
+            fit.joint_offset.ravel(),
+            fit.capsule_center.ravel(),
+            fit.capsule_axis.ravel(),
+            fit.capsule_half_length,
+            fit.capsule_radius,
+            fit.mass,
+        ]
+    )
+
+
+def betas_of(gender: str, height_m, mass_kg) -> np.ndarray:
+    """(β0, β1) of a body of given height [m] and mass [kg] under the reference stats, shape (..., 2)."""
+    mu_h, sd_h, bmi_med, sd_ln = REFERENCE_STATS[gender]
+    height_m = np.asarray(height_m, dtype=np.float64)
+    bmi = np.asarray(mass_kg, dtype=np.float64) / height_m**2
+    return np.stack([(height_m - mu_h) / sd_h, (np.log(bmi) - np.log(bmi_med)) / sd_ln], axis=-1)
+
+
+def features(b0, b1) -> np.ndarray:
+    """Regression features of (β0, β1), shape (N, 6); same as kernels/body.py."""
+    from shapeverse_warp.kernels.reference.body import shape_features
+
+    return shape_features(np.asarray(b0, dtype=np.float64), np.asarray(b1, dtype=np.float64))
+
+
+def pca_weights() -> np.ndarray:
+    """Per-parameter weights for the residual PCA: 1 for lengths [m], 0.01 m/kg for masses; shape (P,)."""
+    w = np.ones(PARAM_COUNT)
+    w[SLICES["mass"]] = 0.01
+    return w
+
+
+def error_report(pred: np.ndarray, truth: np.ndarray) -> dict:
+    """RMS errors of predicted vs true parameter vectors (N, P): lengths/radii/offsets/centres [mm], masses."""
+
+    def part(name, x):
+        return x[:, SLICES[name]]
+
+    def rms(x):
+        return float(np.sqrt(np.mean(x**2)))
+
+    length_err = 2.0 * (part("capsule_half_length", pred) - part("capsule_half_length", truth)) + 2.0 * (
+        part("capsule_radius", pred) - part("capsule_radius", truth)
+    )
+    off = (part("joint_offset", pred) - part("joint_offset", truth)).reshape(len(pred), BODY_COUNT, 3)
+    cen = (part("capsule_center", pred) - part("capsule_center", truth)).reshape(len(pred), BODY_COUNT, 3)
+    m_pred, m_true = part("mass", pred), part("mass", truth)
+    total_rel = m_pred.sum(1) / m_true.sum(1) - 1.0
+    return {
+        "length_rms_mm": 1000 * rms(length_err),
+        "radius_rms_mm": 1000 * rms(part("capsule_radius", pred) - part("capsule_radius", truth)),
+        "offset_rms_mm": 1000 * float(np.sqrt(np.mean(np.sum(off**2, -1)))),
+        "center_rms_mm": 1000 * float(np.sqrt(np.mean(np.sum(cen**2, -1)))),
+        "segment_mass_rms_kg": rms(m_pred - m_true),
+        "segment_mass_rel_rms": rms((m_pred - m_true) / m_true.sum(1, keepdims=True)),
+        "total_mass_rel_max": float(np.abs(total_rel).max()),
+        "count": int(len(pred)),
+    }
+
+
+def save(path: str, coef: dict, components: np.ndarray, meta: dict) -> None:
+    """Write the shape-space file atomically (temp name, then rename)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    stats = np.array([REFERENCE_STATS[g] for g in GENDERS], dtype=np.float64)
+    fd, tmp = tempfile.mkstemp(suffix=".npz", dir=folder)
+    os.close(fd)
+    try:
+        np.savez_compressed(
+            tmp,
+            coef=np.stack([coef[g] for g in GENDERS]).astype(np.float64),
+            components=np.asarray(components, dtype=np.float64),
+            stats=stats,
+            body_parent=BODY_PARENTS,
+            meta=np.array(json.dumps(meta, sort_keys=True)),
+        )
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def gender_indices(gender, count: int) -> np.ndarray:
+    """Gender index per body (0 male, 1 female, 2 neutral) from a str or a list of str, shape (count,)."""
+    names = [gender] * count if isinstance(gender, str) else list(gender)
+    if len(names) != count:
+        raise BodyError(f"gender: {len(names)} values for {count} bodies")
+    out = []
+    for i, g in enumerate(names):
+        if g not in GENDERS:
+            raise BodyError(f"gender[{i}]: {g!r} is not one of {', '.join(GENDERS)}")
+        out.append(GENDERS.index(g))
+    return np.array(out, dtype=np.int32)
+
+
+def eval_bodies(coef: np.ndarray, components: np.ndarray, betas: np.ndarray, gender_index: np.ndarray,
+                device=None) -> dict:
+    """Launch ``eval_bodies_kernel``: β (N, K) and gender index (N,) → per-body arrays (host NumPy).
+
+    Returns a dict with ``joint_offset``, ``capsule_center``, ``capsule_axis``, ``com`` (N, B, 3) [m],
+    ``capsule_half_length``, ``capsule_radius`` (N, B) [m], ``mass``, ``subtree_mass`` (N, B) [kg] and
+    ``inertia`` (N, B, 3, 3) [kg m²], float32 (the kernel's precision).
+    """
+    import warp as wp
+
+    from shapeverse_warp.kernels import body as kb
+
+    device = wp.get_device(device)
+    n = betas.shape[0]
+    b = BODY_COUNT
+    with wp.ScopedDevice(device):
+        model = (
+            wp.array(coef, dtype=float),
+            wp.array(components if len(components) else np.zeros((1, PARAM_COUNT)), dtype=float),
+            wp.array(BODY_PARENTS, dtype=int),
+        )
+        state = (wp.array(betas, dtype=float), wp.array(gender_index, dtype=int))
+        out = {
+            "joint_offset": wp.empty((n, b), dtype=wp.vec3),
+            "capsule_center": wp.empty((n, b), dtype=wp.vec3),
+            "capsule_axis": wp.empty((n, b), dtype=wp.vec3),
+            "capsule_half_length": wp.empty((n, b), dtype=float),
+            "capsule_radius": wp.empty((n, b), dtype=float),
+            "mass": wp.empty((n, b), dtype=float),
+            "com": wp.empty((n, b), dtype=wp.vec3),
+            "inertia": wp.empty((n, b), dtype=wp.mat33),
+            "subtree_mass": wp.empty((n, b), dtype=float),
+        }
+        wp.launch(kb.eval_bodies_kernel, dim=n, inputs=[*model, *state], outputs=list(out.values()))
+        return {k: v.numpy() for k, v in out.items()}
+
+
+class ShapeSpace:
+    """The loaded shape space. Use :meth:`load`, then :meth:`bodies_from_betas`.
+
+    Attributes:
+        coef: regression coefficients, shape (3 genders, 6 features, P).
+        components: residual components (β2…), shape (C, P).
+        stats: reference stats per gender (stature mean [m], std [m], BMI median, std of ln BMI), (3, 4).
+        meta: build metadata (held-out errors, population, seed...).
+    """
+
+    def __init__(self, coef, components, stats, meta, path=""):
+        self.coef = np.asarray(coef, dtype=np.float64)
+        self.components = np.asarray(components, dtype=np.float64)
+        self.stats = np.asarray(stats, dtype=np.float64)
+        self.meta = meta
+        self.path = path
+
+    @classmethod
+    def load(cls, path: str | None = None) -> ShapeSpace:
+        """Load a shape-space file (default: the shipped one); BodyError naming the file if malformed."""
+        path = path or DEFAULT_PATH
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                coef, comps, stats = data["coef"], data["components"], data["stats"]
+                meta = json.loads(str(data["meta"]))
+        except (OSError, KeyError, ValueError) as exc:
+            raise BodyError(f"{path}: not a readable shape-space file ({exc})") from None
+        if coef.shape[0] != 3 or coef.shape[2] != PARAM_COUNT or comps.shape[1:] != (PARAM_COUNT,):
+            raise BodyError(f"{path}: coef shape {coef.shape} / components {comps.shape} do not fit 22 bodies")
+        if meta.get("version") != FORMAT_VERSION:
+            raise BodyError(f"{path}: version {meta.get('version')!r}, expected {FORMAT_VERSION}")
+        return cls(coef, comps, stats, meta, path)
+
+    @property
+    def beta_count(self) -> int:
+        """Largest β length supported: 2 + the number of residual components."""
+        return 2 + self.components.shape[0]
+
+    def check_betas(self, betas) -> np.ndarray:
+        """Validate β (shape (K,) or (N, K)); returns (N, K) float64 or raises BodyError naming the value."""
+        try:
+            arr = np.asarray(betas, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise BodyError(f"betas: {betas!r} is not a list of numbers") from None
+        if arr.ndim == 1:
+            arr = arr[None]
+        if arr.ndim != 2 or arr.shape[0] == 0:
+            raise BodyError(f"betas: expected shape (K,) or (N, K), got {arr.shape}")
+        if not 2 <= arr.shape[1] <= self.beta_count:
+            raise BodyError(f"betas: length {arr.shape[1]}; this shape space takes 2 to {self.beta_count} values")
+        bad = np.argwhere(~np.isfinite(arr))
+        if len(bad):
+            i, k = bad[0]
+            raise BodyError(f"betas[{i}][{k}]: {arr[i, k]} is not finite")
+        over = np.argwhere(np.abs(arr) > BETA_LIMIT + 1e-9)
+        if len(over):
+            i, k = over[0]
+            raise BodyError(f"betas[{i}][{k}]: {arr[i, k]:g} is outside the supported range ±{BETA_LIMIT:g}")
+        return arr
+
+    def bodies_from_betas(self, betas, gender="neutral", names=None, device=None) -> BodyBatch:
+        """Capsule bodies for β.
+
+        Args:
+            betas: shape (K,) or (N, K), 2 ≤ K ≤ :attr:`beta_count`, |β| ≤ 3.
+            gender: "male", "female" or "neutral", or a list with one per body.
+            names: optional display name per body.
+            device: Warp device to evaluate on (default: Warp's default device).
+
+        Returns:
+            A :class:`BodyBatch` of N bodies (float64 host arrays).
+        """
+        arr = self.check_betas(betas)
+        n = arr.shape[0]
+        gidx = gender_indices(gender, n)
+        out = eval_bodies(self.coef, self.components, arr, gidx, device=device)
+        if names is not None and len(names) != n:
+            raise BodyError(f"names: {len(names)} names for {n} bodies")
+        return BodyBatch(
+            betas=arr,
+            gender=[GENDERS[i] for i in gidx],
+            joint_offset=out["joint_offset"].astype(np.float64),
+            capsule_center=out["capsule_center"].astype(np.float64),
+            capsule_axis=out["capsule_axis"].astype(np.float64),
+            capsule_half_length=out["capsule_half_length"].astype(np.float64),
+            capsule_radius=out["capsule_radius"].astype(np.float64),
+            mass=out["mass"].astype(np.float64),
+            com=out["com"].astype(np.float64),
+            inertia=out["inertia"].astype(np.float64),
+            names=list(names) if names is not None else [],
+        )
+
+
+_DEFAULT: ShapeSpace | None = None
+
+
+def default_shape_space() -> ShapeSpace:
+    """The shipped shape space, loaded once."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = ShapeSpace.load()
+    return _DEFAULT
+
+
+def bodies_from_betas(betas, gender="neutral", names=None, device=None) -> BodyBatch:
+    """:meth:`ShapeSpace.bodies_from_betas` on the shipped shape space."""
+    return default_shape_space().bodies_from_betas(betas, gender=gender, names=names, device=device)
+
+
+__all__ = ["ShapeSpace", "bodies_from_betas", "default_shape_space", "eval_bodies", "DENSITY_KG_M3"]
