@@ -335,3 +335,21 @@ def test_exporters(tmp_path, rollout):
     m = summary["characters"][2]["transforms"][5][9]  # spine1 capsule frame, column-vector convention
     want = expected_endpoints(rollout, 5, 2, 9).mean(axis=0)
     np.testing.assert_allclose(m[:3, 3], want, atol=2e-6)
+
+
+def test_usd_exporter_takes_warp_arrays(tmp_path, rollout, device):
+    import warp as wp
+
+    exporter = UsdExporter(tmp_path / "w.usdc", progress=False, ghost=False)
+    with pytest.raises(ExportError, match="before begin"):
+        exporter.record(rollout.body_pos[0], rollout.body_quat[0])
+    exporter.begin(rollout.bodies, rollout.fps, "run")
+    for t in (0, 9):
+        exporter.record(
+            wp.array(rollout.body_pos[t], dtype=wp.vec3d), wp.array(rollout.body_quat[t], dtype=wp.vec4d)
+        )
+    summary = read_stage_summary(exporter.end(), frames=[1])
+    assert summary["end_time_code"] == 1.0
+    assert summary["characters"][0]["metadata"]["clip"] == "run"
+    m = summary["characters"][1]["transforms"][1][13]  # head capsule at the second recorded frame (t = 9)
+    np.testing.assert_allclose(m[:3, 3], expected_endpoints(rollout, 9, 1, 13).mean(axis=0), atol=2e-6)
