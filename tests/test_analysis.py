@@ -207,6 +207,10 @@ def test_hysteresis_ignores_chatter_between_thresholds():
     height[30:] = 0.10
     flags = gait.contact_from_height(height, 0.02, 0.04)
     assert flags[:30].all() and not flags[30:].any()
+    # A contact ends after its last frame at or below on_height, even if off_height is crossed later.
+    height[24:30] = 0.03  # frame 23 (1 cm) is the last one at or below on_height
+    flags = gait.contact_from_height(height, 0.02, 0.04)
+    assert flags[:24].all() and not flags[24:].any()
 
 
 def test_short_blips_removed():
@@ -265,10 +269,12 @@ def test_height_fallback_matches_contacts():
     with_flags = gait.analyze_gait(synthetic_walk(bodies, frames=320))
     from_height = gait.analyze_gait(synthetic_walk(bodies, frames=320, with_contact=False))
     assert from_height.contact_source == "height"
+    # Swing height 0.1·sin(π k/25) is 1.25 cm (below on_height) on the first and last swing frames:
+    # heel strike one frame early, toe-off one frame late, stance 38/60.
     for side in ("left", "right"):
-        np.testing.assert_allclose(from_height.heel_strikes[side], with_flags.heel_strikes[side], atol=2)
-    # Lift-off is detected once the foot is above off_height (4 cm): at most a few frames late.
-    assert from_height.mean("stance_fraction") == pytest.approx(0.6, abs=5 / 60)
+        np.testing.assert_array_equal(from_height.heel_strikes[side], with_flags.heel_strikes[side] - 1)
+        np.testing.assert_array_equal(from_height.toe_offs[side], with_flags.toe_offs[side] + 1)
+    assert from_height.mean("stance_fraction") == pytest.approx(38 / 60)
 
 
 def test_settling_and_termination_exclude_cycles():

@@ -82,9 +82,7 @@ def check_array(name: str, value, shape_prefix: tuple, last: int | None = None, 
         AnalysisError: naming ``where``, the field and the offending shape or value.
     """
     arr = np.asarray(value)
-    ok = arr.ndim >= len(shape_prefix) and all(
-        s is None or arr.shape[i] == s for i, s in enumerate(shape_prefix)
-    )
+    ok = arr.ndim >= len(shape_prefix) and all(s is None or arr.shape[i] == s for i, s in enumerate(shape_prefix))
     if ok and last is not None:
         ok = arr.shape[-1] == last
     if not ok:
@@ -92,7 +90,5 @@ def check_array(name: str, value, shape_prefix: tuple, last: int | None = None, 
         raise AnalysisError(f"{where}: field {name!r} has shape {arr.shape}, expected {want}")
     if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise AnalysisError(
-            f"{where}: field {name!r} has a non-finite value at index {tuple(int(i) for i in bad)}"
-        )
+        raise AnalysisError(f"{where}: field {name!r} has a non-finite value at index {tuple(int(i) for i in bad)}")
     return arr

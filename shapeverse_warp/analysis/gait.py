@@ -52,7 +52,9 @@ def contact_from_height(height: np.ndarray, on_height: float, off_height: float)
         off_height: contact ends when the height rises above this [m] (>= ``on_height``).
 
     Returns:
-        Contact flag per frame, shape (T,), bool. The first frame is in contact iff height <= on_height.
+        Contact flag per frame, shape (T,), bool. A contact starts at a frame at or below ``on_height``
+        and lasts until the last frame at or below ``on_height`` before the height rises above
+        ``off_height``; excursions between the two thresholds inside it do not end it.
     """
     if off_height < on_height:
         raise AnalysisError(f"contact_from_height: off_height {off_height} < on_height {on_height}")
@@ -62,6 +64,12 @@ def contact_from_height(height: np.ndarray, on_height: float, off_height: float)
     for t, value in enumerate(h):
         state = value <= off_height if state else value <= on_height
         out[t] = state
+    # The hysteresis only decides that a contact has ended; it ended after the last frame at or below
+    # on_height (removes the lag of waiting for off_height).
+    for start, end, value in _runs(out):
+        if value:
+            last = start + int(np.flatnonzero(h[start:end] <= on_height)[-1])
+            out[last + 1 : end] = False
     return out
 
 
@@ -121,9 +129,7 @@ def foot_contacts(
         ({"left": (T,) bool, "right": (T,) bool}, source) with source "contact" or "height".
     """
     if rollout.foot_contact is not None:
-        fc = check_array(
-            "foot_contact", rollout.foot_contact, (rollout.frame_count, rollout.character_count), 4
-        )
+        fc = check_array("foot_contact", rollout.foot_contact, (rollout.frame_count, rollout.character_count), 4)
         fc = fc[:, character].astype(bool)
         raw = {"left": fc[:, 0] | fc[:, 1], "right": fc[:, 2] | fc[:, 3]}
         source = "contact"
@@ -163,9 +169,7 @@ def knee_flexion(rollout, character: int = 0, side: str = "left") -> np.ndarray:
     return np.degrees(np.arctan2(sin_part, cos_part))
 
 
-def whole_body_com(
-    body_pos: np.ndarray, body_quat: np.ndarray, mass: np.ndarray, com: np.ndarray
-) -> np.ndarray:
+def whole_body_com(body_pos: np.ndarray, body_quat: np.ndarray, mass: np.ndarray, com: np.ndarray) -> np.ndarray:
     """Whole-body centre of mass [m].
 
     Args:
@@ -316,9 +320,7 @@ def analyze_gait(
     pelvis = rollout.body_pos[:, character, 0].astype(np.float64)
     heading = heading_directions(pelvis, rollout.body_quat[:, character, 0], fps, heading_window)
     lateral = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
-    ankle = {
-        side: rollout.body_pos[:, character, body_index(f"{side}_ankle")].astype(np.float64) for side in SIDES
-    }
+    ankle = {side: rollout.body_pos[:, character, body_index(f"{side}_ankle")].astype(np.float64) for side in SIDES}
     knee = knee_flexion(rollout, character, "left")
     bodies = rollout.bodies
     com = whole_body_com(
@@ -352,19 +354,13 @@ def analyze_gait(
             per["stride_time"].append((end - start) / fps)
             per["stride_length"].append(float(np.linalg.norm(ankle[side][end, :2] - ankle[side][start, :2])))
             if side == "left":
-                per["speed"].append(
-                    float(np.linalg.norm(pelvis[end, :2] - pelvis[start, :2])) * fps / (end - start)
-                )
+                per["speed"].append(float(np.linalg.norm(pelvis[end, :2] - pelvis[start, :2])) * fps / (end - start))
 
     # Step-wise parameters at every valid heel strike: foot that strikes relative to the other foot.
     merged = sorted([(int(f), side) for side in SIDES for f in strikes[side]])
     step_times = []
     for (f0, s0), (f1, s1) in zip(merged[:-1], merged[1:]):
-        if (
-            s0 != s1
-            and valid[f0 : f1 + 1].all()
-            and min_cycle_seconds / 2 <= (f1 - f0) / fps <= max_cycle_seconds / 2
-        ):
+        if s0 != s1 and valid[f0 : f1 + 1].all() and min_cycle_seconds / 2 <= (f1 - f0) / fps <= max_cycle_seconds / 2:
             step_times.append((f1 - f0) / fps)
     for (prev_frame, prev_side), (frame, side) in zip(merged[:-1], merged[1:]):
         if prev_side == side or not valid[prev_frame : frame + 1].all():

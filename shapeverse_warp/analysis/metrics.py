@@ -80,19 +80,14 @@ def end_effector_error(rollout) -> np.ndarray:
     if ref is None:
         return np.full(rollout.character_count, np.nan)
     idx = END_EFFECTOR_INDEX
-    err = np.linalg.norm(rollout.body_pos[:, :, idx].astype(np.float64) - ref[:, :, idx], axis=-1).mean(
-        axis=-1
-    )
+    err = np.linalg.norm(rollout.body_pos[:, :, idx].astype(np.float64) - ref[:, :, idx], axis=-1).mean(axis=-1)
     return 1000.0 * _masked_mean(err, alive_mask(rollout.done, *err.shape))
 
 
 def com_trajectory(body_pos: np.ndarray, body_quat: np.ndarray, bodies) -> np.ndarray:
     """Whole-body COM of every character [m], shape (T, N, 3), from body masses and their COMs."""
     return np.stack(
-        [
-            whole_body_com(body_pos[:, n], body_quat[:, n], bodies.mass[n], bodies.com[n])
-            for n in range(bodies.count)
-        ],
+        [whole_body_com(body_pos[:, n], body_quat[:, n], bodies.mass[n], bodies.com[n]) for n in range(bodies.count)],
         axis=1,
     )
 
@@ -157,9 +152,7 @@ def energy(rollout) -> np.ndarray:
 
 def distance_travelled(rollout) -> np.ndarray:
     """Horizontal pelvis path length over valid frames [m], shape (N,)."""
-    step = np.linalg.norm(
-        np.diff(rollout.body_pos[:, :, 0, :2].astype(np.float64), axis=0), axis=-1
-    )  # (T-1, N)
+    step = np.linalg.norm(np.diff(rollout.body_pos[:, :, 0, :2].astype(np.float64), axis=0), axis=-1)  # (T-1, N)
     mask = alive_mask(rollout.done, *rollout.body_pos.shape[:2])
     both = mask[1:] & mask[:-1]
     return np.where(both, step, 0.0).sum(axis=0)

@@ -71,9 +71,7 @@ def _entries(rollouts) -> list[tuple[str, Rollout, int]]:
         names = list(rollouts.bodies.names)
         return [(names[i], rollouts, i) for i in range(rollouts.character_count)]
     if not isinstance(rollouts, dict) or not rollouts:
-        raise AnalysisError(
-            f"write_report: rollouts must be a Rollout or a non-empty dict, got {type(rollouts)}"
-        )
+        raise AnalysisError(f"write_report: rollouts must be a Rollout or a non-empty dict, got {type(rollouts)}")
     out = []
     for key, rollout in rollouts.items():
         if not isinstance(rollout, Rollout):
@@ -81,9 +79,7 @@ def _entries(rollouts) -> list[tuple[str, Rollout, int]]:
         if rollout.character_count == 1:
             out.append((str(key), rollout, 0))
         else:
-            out.extend(
-                (f"{key}/{rollout.bodies.names[i]}", rollout, i) for i in range(rollout.character_count)
-            )
+            out.extend((f"{key}/{rollout.bodies.names[i]}", rollout, i) for i in range(rollout.character_count))
     names = [n for n, _, _ in out]
     if len(set(names)) != len(names):
         raise AnalysisError(f"write_report: body names are not unique: {names}")
@@ -160,11 +156,7 @@ def _fmt_pm(summary: dict, key: str, digits=1, scale=1.0) -> str:
     mean, sd = item.get("mean", float("nan")), item.get("sd", float("nan"))
     if not np.isfinite(mean):
         return "–"
-    return (
-        f"{mean * scale:.{digits}f} ± {sd * scale:.{digits}f}"
-        if np.isfinite(sd)
-        else f"{mean * scale:.{digits}f}"
-    )
+    return f"{mean * scale:.{digits}f} ± {sd * scale:.{digits}f}" if np.isfinite(sd) else f"{mean * scale:.{digits}f}"
 
 
 def choose_comparison(analyses: list[BodyAnalysis], base: str | None = None):
@@ -207,9 +199,7 @@ def literature_comparison(analyses: list[BodyAnalysis], base: str | None = None)
             continue
         high, low = pair
         if high.meta["bmi"] <= low.meta["bmi"]:
-            item.update(
-                status=NOT_MEASURABLE, text=f"{statement}: {NOT_MEASURABLE} (the bodies have the same BMI)."
-            )
+            item.update(status=NOT_MEASURABLE, text=f"{statement}: {NOT_MEASURABLE} (the bodies have the same BMI).")
             out.append(item)
             continue
         hs, ls = high.gait.summary.get(param, {}), low.gait.summary.get(param, {})
@@ -242,9 +232,7 @@ def literature_comparison(analyses: list[BodyAnalysis], base: str | None = None)
             pooled = math.sqrt(sum(s * s for s in sds) / len(sds))
             item["pooled_sd"] = pooled
             if abs(diff) <= pooled:
-                note = (
-                    f"; the difference is within the cycle-to-cycle sd ({pooled * scale:.{digits}f} {unit})"
-                )
+                note = f"; the difference is within the cycle-to-cycle sd ({pooled * scale:.{digits}f} {unit})"
         item.update(
             status=status,
             difference=diff,
@@ -336,9 +324,7 @@ def write_report(
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    analyses, ref_gait, ref_meta = analyze_run(
-        rollouts, reference_rollout, metadata, skip_seconds, **gait_options
-    )
+    analyses, ref_gait, ref_meta = analyze_run(rollouts, reference_rollout, metadata, skip_seconds, **gait_options)
     comparison = literature_comparison(analyses, base)
     clip = _entries(rollouts)[0][1].clip_name
 
@@ -349,9 +335,7 @@ def write_report(
         title=f"{clip}: one gait cycle per body (mean ± sd over cycles)",
     )
     bmi_rows = [{"name": a.name, "bmi": a.meta["bmi"], **_bmi_values(a.gait)} for a in analyses]
-    ref_row = (
-        None if ref_gait is None else {"name": "reference", "bmi": ref_meta["bmi"], **_bmi_values(ref_gait)}
-    )
+    ref_row = None if ref_gait is None else {"name": "reference", "bmi": ref_meta["bmi"], **_bmi_values(ref_gait)}
     plot_vs_bmi(run_dir / BMI_FIGURE, bmi_rows, ref_row)
 
     metrics = {
@@ -381,13 +365,9 @@ def write_report(
         "literature": comparison,
         "figures": {"gait_cycle": GAIT_FIGURE, "gait_vs_bmi": BMI_FIGURE},
     }
-    atomic_write_text(
-        run_dir / METRICS_FILE, json.dumps(_jsonable(metrics), indent=2, allow_nan=False) + "\n"
-    )
+    atomic_write_text(run_dir / METRICS_FILE, json.dumps(_jsonable(metrics), indent=2, allow_nan=False) + "\n")
 
-    text = _markdown(
-        title or f"Biomechanics report: {clip}", analyses, ref_gait, ref_meta, comparison, skip_seconds
-    )
+    text = _markdown(title or f"Biomechanics report: {clip}", analyses, ref_gait, ref_meta, comparison, skip_seconds)
     return atomic_write_text(run_dir / REPORT_FILE, text)
 
 
@@ -455,9 +435,7 @@ def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> 
     for a in analyses:
         lines.append(f"| {a.name} | {_fmt(a.meta['bmi'], 1)} | " + " | ".join(_gait_cells(a.gait)) + " |")
     if ref_gait is not None:
-        lines.append(
-            f"| reference | {_fmt(ref_meta['bmi'], 1)} | " + " | ".join(_gait_cells(ref_gait)) + " |"
-        )
+        lines.append(f"| reference | {_fmt(ref_meta['bmi'], 1)} | " + " | ".join(_gait_cells(ref_gait)) + " |")
     sources = sorted({a.gait.contact_source for a in analyses})
     lines += [
         "",
@@ -482,8 +460,7 @@ def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> 
     ]
     if comparison and "high" in comparison[0]:
         lines.append(
-            f"Computed by comparing the highest-BMI body ({comparison[0]['high']}) with "
-            f"{comparison[0]['low']}."
+            f"Computed by comparing the highest-BMI body ({comparison[0]['high']}) with {comparison[0]['low']}."
         )
         lines.append("")
     for item in comparison:
