@@ -22,14 +22,19 @@ import numpy as np
 from shapeverse_warp.kernels.reference import math as rm
 
 
-def cycle_parameters(root_pos, root_rot):
+def cycle_parameters(root_pos, root_rot, cycle_yaw=None):
     """Cycle map of a looping clip: (heading change ψ [rad], first root position p0, last root position pL).
 
     Args:
         root_pos: root positions [m], shape (F, 3).
         root_rot: root rotations (x, y, z, w), shape (F, 4).
+        cycle_yaw: heading change per cycle [rad]; None: the root's heading change from the first frame
+            to the last.
     """
-    psi = float(rm.heading_angle(root_rot[-1]) - rm.heading_angle(root_rot[0]))
+    if cycle_yaw is None:
+        psi = float(rm.heading_angle(root_rot[-1]) - rm.heading_angle(root_rot[0]))
+    else:
+        psi = float(cycle_yaw)
     psi = (psi + np.pi) % (2.0 * np.pi) - np.pi
     return psi, np.asarray(root_pos[0], dtype=np.float64), np.asarray(root_pos[-1], dtype=np.float64)
 
@@ -54,7 +59,7 @@ def cycle_transform(k, psi, p0, pl):
     return yaw, offset
 
 
-def sample_clip(joint_rot, root_pos, fps, loop, times):
+def sample_clip(joint_rot, root_pos, fps, loop, times, cycle_yaw=None):
     """Sample a clip at arbitrary times.
 
     Args:
@@ -63,6 +68,7 @@ def sample_clip(joint_rot, root_pos, fps, loop, times):
         fps: frame rate [Hz].
         loop: whether the clip loops (root drift accumulates over cycles).
         times: sample times [s], shape (S,).
+        cycle_yaw: heading change per cycle [rad] (see :func:`cycle_parameters`).
 
     Returns:
         (root_pos (S, 3) [m], joint_rot (S, B, 4)) with the root rotation (body 0) including cycle yaw.
@@ -72,7 +78,7 @@ def sample_clip(joint_rot, root_pos, fps, loop, times):
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     frame_count = joint_rot.shape[0]
     duration = (frame_count - 1) / fps
-    psi, p0, pl = cycle_parameters(root_pos, joint_rot[:, 0])
+    psi, p0, pl = cycle_parameters(root_pos, joint_rot[:, 0], cycle_yaw)
     out_pos = np.empty((len(times), 3))
     out_rot = np.empty((len(times),) + joint_rot.shape[1:])
     for s, t in enumerate(times):
@@ -155,12 +161,13 @@ def root_height_offsets(clip_joint_rot, clip_root_pos, parents, joint_offset, ca
     return out
 
 
-def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, parents, joint_offset, mass, com,
+def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, parents, joint_offset, mass, com,
                        leg_scale, root_height_offset, end_effectors, times):
     """Twin of ``evaluate_reference_kernel``: reference state of every env at its clip time.
 
     Args:
-        clip_joint_rot: (F, B, 4); clip_root_pos: (F, 3) [m]; fps [Hz]; loop: bool.
+        clip_joint_rot: (F, B, 4); clip_root_pos: (F, 3) [m]; fps [Hz]; loop: bool;
+        cycle_yaw: heading change per cycle [rad].
         parents: (B,); joint_offset: (Nb, B, 3) [m]; mass: (Nb, B) [kg]; com: (Nb, B, 3) body-frame COM [m].
         leg_scale: (Nb,) root translation scale; root_height_offset: (Nb,) [m].
         end_effectors: body indices, (E,).
@@ -194,7 +201,7 @@ def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, parents, joint_
             t_lo, t_hi = min(max(t_lo, 0.0), duration), min(max(t_hi, 0.0), duration)
         dt = t_hi - t_lo
         (root, rot), (root_lo, rot_lo), (root_hi, rot_hi) = (
-            (r[0][0], r[1][0]) for r in (sample_clip(clip_joint_rot, clip_root_pos, fps, loop, [x])
+            (r[0][0], r[1][0]) for r in (sample_clip(clip_joint_rot, clip_root_pos, fps, loop, [x], cycle_yaw)
                                          for x in (t, t_lo, t_hi))
         )
         scale = leg_scale[i]

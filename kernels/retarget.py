@@ -1,0 +1,219 @@
+"""Reference-motion retargeting: clip sampling and per-body forward kinematics, one thread per env.
+
+Each env has a clip time and a body (``body = env % body_total``: one body may be shared by every env, or
+each env has its own). The clip's local rotations are shape-independent; positions come from the body's
+joint offsets, the root translation is scaled by the body's leg length over the source skeleton's, and a
+per-body root height offset puts the feet on the ground. Velocities are central finite differences over
+one clip frame for the root and the local joint rotations (quaternion log), propagated down the tree:
+``ω_b = ω_p + R_p ω_rel,b`` and ``v_b = v_p + ω_p × (R_p offset_b)``.
+
+The time model (frame interpolation, looping with the cycle map) is documented in
+:mod:`shapeverse_warp.kernels.reference.retarget`, the NumPy twin. Quaternions x, y, z, w.
+"""
+
+import warp as wp
+
+from shapeverse_warp.kernels import math as km
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def clip_sample_point(t: float, fps: float, frame_count: int, loop: int) -> wp.vec3:
+    """(first frame index, interpolation weight, cycle count k) of clip time ``t`` [s], as floats."""
+    if frame_count < 2:
+        return wp.vec3(0.0, 0.0, 0.0)
+    duration = float(frame_count - 1) / fps
+    k = wp.float32(0.0)
+    phase = t
+    if loop != 0:
+        k = wp.floor(t / duration)
+        phase = t - k * duration
+    else:
+        phase = wp.clamp(t, 0.0, duration)
+    f = phase * fps
+    i0 = wp.min(int(wp.floor(f)), frame_count - 2)
+    w = wp.clamp(f - float(i0), 0.0, 1.0)
+    return wp.vec3(float(i0), w, k)
+
+
+@wp.func
+def cycle_offset(k: int, cycle_yaw: float, first_root: wp.vec3, last_root: wp.vec3) -> wp.vec3:
+    """Ground-plane offset of the cycle map applied ``k`` times: ``M^k(x) = R_z(k ψ) x + offset``."""
+    step_yaw = cycle_yaw
+    origin = wp.vec3(first_root[0], first_root[1], 0.0)
+    target = wp.vec3(last_root[0], last_root[1], 0.0)
+    if k < 0:
+        step_yaw = -cycle_yaw
+        origin = wp.vec3(last_root[0], last_root[1], 0.0)
+        target = wp.vec3(first_root[0], first_root[1], 0.0)
+    rot = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), step_yaw)
+    offset = wp.vec3(0.0, 0.0, 0.0)
+    for _ in range(wp.abs(k)):
+        offset = km.quat_rotate(rot, offset - origin) + target
+    return offset
+
+
+@wp.func
+def sample_root_pos(clip_root_pos: wp.array(dtype=wp.vec3), point: wp.vec3, cycle_yaw: float) -> wp.vec3:
+    """Root position [m] at a sample point (see :func:`clip_sample_point`), cycle map applied."""
+    i0 = int(point[0])
+    frame_count = clip_root_pos.shape[0]
+    i1 = wp.min(i0 + 1, frame_count - 1)
+    w = point[1]
+    k = int(point[2])
+    pos = clip_root_pos[i0] * (1.0 - w) + clip_root_pos[i1] * w
+    if k != 0:
+        qz = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), float(k) * cycle_yaw)
+        pos = km.quat_rotate(qz, pos) + cycle_offset(k, cycle_yaw, clip_root_pos[0], clip_root_pos[frame_count - 1])
+    return pos
+
+
+@wp.func
+def sample_joint_rot(clip_joint_rot: wp.array2d(dtype=wp.quat), point: wp.vec3, body: int,
+                     cycle_yaw: float) -> wp.quat:
+    """Local rotation of ``body`` at a sample point; the root (body 0) gets the cycle yaw."""
+    i0 = int(point[0])
+    i1 = wp.min(i0 + 1, clip_joint_rot.shape[0] - 1)
+    q = km.quat_slerp(clip_joint_rot[i0, body], clip_joint_rot[i1, body], point[1])
+    k = int(point[2])
+    if body == 0 and k != 0:
+        q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), float(k) * cycle_yaw) * q
+    return q
+
+
+@wp.func
+def capsule_lowest_z(body_pos: wp.vec3, body_quat: wp.quat, center: wp.vec3, axis: wp.vec3,
+                     half_length: float, radius: float) -> float:
+    """Lowest z [m] of a capsule given in the body frame."""
+    c = body_pos + km.quat_rotate(body_quat, center)
+    a = km.quat_rotate(body_quat, axis)
+    return c[2] - wp.abs(a[2]) * half_length - radius
+
+
+@wp.kernel
+def root_height_offset_kernel(
+    # Model:
+    parents: wp.array(dtype=int),
+    joint_offset: wp.array2d(dtype=wp.vec3),
+    capsule_center: wp.array2d(dtype=wp.vec3),
+    capsule_axis: wp.array2d(dtype=wp.vec3),
+    capsule_half_length: wp.array2d(dtype=float),
+    capsule_radius: wp.array2d(dtype=float),
+    leg_scale: wp.array(dtype=float),
+    clip_joint_rot: wp.array2d(dtype=wp.quat),
+    clip_root_pos: wp.array(dtype=wp.vec3),
+    # Out:
+    body_pos_scratch_out: wp.array2d(dtype=wp.vec3),
+    body_quat_scratch_out: wp.array2d(dtype=wp.quat),
+    root_height_offset_out: wp.array(dtype=float),
+):
+    """One thread per body: ``-min`` over clip frames and capsules of the lowest point, root at scale * clip."""
+    i = wp.tid()
+    body_count = parents.shape[0]
+    lowest = wp.float32(1.0e30)
+    for f in range(clip_joint_rot.shape[0]):
+        for b in range(body_count):
+            p = parents[b]
+            q = clip_joint_rot[f, b]
+            if p < 0:
+                pos = clip_root_pos[f] * leg_scale[i]
+                quat = q
+            else:
+                pos = body_pos_scratch_out[i, p] + km.quat_rotate(body_quat_scratch_out[i, p], joint_offset[i, b])
+                quat = body_quat_scratch_out[i, p] * q
+            body_pos_scratch_out[i, b] = pos
+            body_quat_scratch_out[i, b] = quat
+            z = capsule_lowest_z(pos, quat, capsule_center[i, b], capsule_axis[i, b], capsule_half_length[i, b],
+                                 capsule_radius[i, b])
+            lowest = wp.min(lowest, z)
+    root_height_offset_out[i] = -lowest
+
+
+@wp.kernel
+def evaluate_reference_kernel(
+    # Model:
+    parents: wp.array(dtype=int),
+    joint_offset: wp.array2d(dtype=wp.vec3),
+    mass: wp.array2d(dtype=float),
+    com: wp.array2d(dtype=wp.vec3),
+    leg_scale: wp.array(dtype=float),
+    root_height_offset: wp.array(dtype=float),
+    end_effectors: wp.array(dtype=int),
+    clip_joint_rot: wp.array2d(dtype=wp.quat),
+    clip_root_pos: wp.array(dtype=wp.vec3),
+    clip_fps: float,
+    clip_loop: int,
+    cycle_yaw: float,
+    # State in:
+    times: wp.array(dtype=float),
+    # Out:
+    body_pos_out: wp.array2d(dtype=wp.vec3),
+    body_quat_out: wp.array2d(dtype=wp.quat),
+    body_lin_vel_out: wp.array2d(dtype=wp.vec3),
+    body_ang_vel_out: wp.array2d(dtype=wp.vec3),
+    joint_q_out: wp.array2d(dtype=wp.quat),
+    joint_ang_vel_out: wp.array2d(dtype=wp.vec3),
+    com_out: wp.array(dtype=wp.vec3),
+    end_effector_pos_out: wp.array2d(dtype=wp.vec3),
+):
+    """One thread per env: the reference state at ``times[env]`` for body ``env % body_total``."""
+    e = wp.tid()
+    i = e % joint_offset.shape[0]
+    frame_count = clip_joint_rot.shape[0]
+    body_count = parents.shape[0]
+    t = times[e]
+    half = 0.5 / clip_fps
+    t_lo = t - half
+    t_hi = t + half
+    if clip_loop == 0:
+        duration = float(frame_count - 1) / clip_fps
+        t_lo = wp.clamp(t_lo, 0.0, duration)
+        t_hi = wp.clamp(t_hi, 0.0, duration)
+    dt = t_hi - t_lo
+    inv_dt = wp.float32(0.0)
+    if dt > 0.0:
+        inv_dt = 1.0 / dt
+    s = clip_sample_point(t, clip_fps, frame_count, clip_loop)
+    s_lo = clip_sample_point(t_lo, clip_fps, frame_count, clip_loop)
+    s_hi = clip_sample_point(t_hi, clip_fps, frame_count, clip_loop)
+    scale = leg_scale[i]
+    root = sample_root_pos(clip_root_pos, s, cycle_yaw) * scale + wp.vec3(0.0, 0.0, root_height_offset[i])
+    root_vel = (sample_root_pos(clip_root_pos, s_hi, cycle_yaw) - sample_root_pos(clip_root_pos, s_lo, cycle_yaw)) * (
+        scale * inv_dt
+    )
+    com_sum = wp.vec3(0.0, 0.0, 0.0)
+    mass_sum = wp.float32(0.0)
+    for b in range(body_count):
+        q = sample_joint_rot(clip_joint_rot, s, b, cycle_yaw)
+        rel = wp.vec3(0.0, 0.0, 0.0)
+        if dt > 0.0:
+            q_lo = sample_joint_rot(clip_joint_rot, s_lo, b, cycle_yaw)
+            q_hi = sample_joint_rot(clip_joint_rot, s_hi, b, cycle_yaw)
+            rel = km.angular_velocity(q_lo, q_hi, dt)
+        p = parents[b]
+        if p < 0:
+            pos = root
+            quat = q
+            ang = rel
+            lin = root_vel
+        else:
+            parent_quat = body_quat_out[e, p]
+            parent_ang = body_ang_vel_out[e, p]
+            arm = km.quat_rotate(parent_quat, joint_offset[i, b])
+            pos = body_pos_out[e, p] + arm
+            quat = parent_quat * q
+            ang = parent_ang + km.quat_rotate(parent_quat, rel)
+            lin = body_lin_vel_out[e, p] + wp.cross(parent_ang, arm)
+        body_pos_out[e, b] = pos
+        body_quat_out[e, b] = quat
+        body_lin_vel_out[e, b] = lin
+        body_ang_vel_out[e, b] = ang
+        joint_q_out[e, b] = q
+        joint_ang_vel_out[e, b] = rel
+        m = mass[i, b]
+        com_sum += (pos + km.quat_rotate(quat, com[i, b])) * m
+        mass_sum += m
+    com_out[e] = com_sum / mass_sum
+    for j in range(end_effectors.shape[0]):
+        end_effector_pos_out[e, j] = body_pos_out[e, end_effectors[j]]

@@ -1,0 +1,103 @@
+"""Helpers shared by the motion loaders: error messages, validation, rest-pose corrections."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shapeverse_warp.body import skeleton
+from shapeverse_warp.errors import MotionFormatError
+from shapeverse_warp.kernels.reference import math as rm
+
+UNIT_QUAT_TOLERANCE = 1.0e-2
+"""Largest accepted | |q| - 1 | for quaternions read from files (stored with few decimals)."""
+
+
+def fail(path, field: str, message: str) -> MotionFormatError:
+    """A :class:`MotionFormatError` naming the file and the field: ``"walk.txt: Frames[3][5]: ..."``."""
+    return MotionFormatError(f"{path}: {field}: {message}")
+
+
+def check_finite(path, field: str, values: np.ndarray) -> None:
+    """Raise naming the first non-finite entry of ``values``."""
+    bad = np.argwhere(~np.isfinite(values))
+    if len(bad):
+        index = tuple(int(i) for i in bad[0])
+        raise fail(path, f"{field}{list(index)}", f"value {values[index]} is not finite")
+
+
+def check_unit_quats(path, field: str, quats: np.ndarray) -> np.ndarray:
+    """Raise if any quaternion (last axis 4) is far from unit length; return them normalized."""
+    norms = np.linalg.norm(quats, axis=-1)
+    bad = np.argwhere(np.abs(norms - 1.0) > UNIT_QUAT_TOLERANCE)
+    if len(bad):
+        index = tuple(int(i) for i in bad[0])
+        raise fail(path, f"{field}{list(index)}", f"quaternion norm {norms[index]:.4f} is not 1")
+    return quats / norms[..., None]
+
+
+def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Shortest-arc rotations (x, y, z, w) taking unit vectors ``a`` onto ``b``, shapes (..., 3)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    axis = np.cross(a, b)
+    dot = np.sum(a * b, axis=-1, keepdims=True)
+    q = np.concatenate([axis, 1.0 + dot], axis=-1)
+    # Opposite vectors: rotate by π about any axis perpendicular to a.
+    opposite = (1.0 + dot[..., 0]) < 1.0e-9
+    if np.any(opposite):
+        perp = np.cross(a, np.array([1.0, 0.0, 0.0]))
+        small = np.linalg.norm(perp, axis=-1) < 1.0e-6
+        perp = np.where(small[..., None], np.cross(a, np.array([0.0, 1.0, 0.0])), perp)
+        q = np.where(opposite[..., None], np.concatenate([perp, np.zeros_like(dot)], axis=-1), q)
+    return rm.quat_normalize(q)
+
+
+def rest_corrections(source_directions: np.ndarray) -> np.ndarray:
+    """Per-body rest correction ``A_b`` (B, 4) taking our T-pose bone direction onto the source's.
+
+    ``source_directions`` (B, 3): each canonical body's bone direction in the source skeleton's rest pose,
+    expressed in our axes. With ``A_b d_ours = d_source``, a source local rotation ``L_b`` becomes
+    ``A_parent⁻¹ L_b A_b`` (see :func:`apply_rest_corrections`), so world bone directions match.
+    """
+    return minimal_rotation(skeleton.rest_directions(), source_directions)
+
+
+def apply_rest_corrections(joint_rot: np.ndarray, corrections: np.ndarray) -> np.ndarray:
+    """``L'_b = A_parent(b)⁻¹ L_b A_b`` for every body; the root uses ``L'_0 = L_0 A_0``. Shape (F, B, 4)."""
+    out = np.empty_like(joint_rot)
+    for b, parent in enumerate(skeleton.BODY_PARENTS):
+        q = rm.quat_mul(joint_rot[:, b], corrections[b])
+        out[:, b] = q if parent < 0 else rm.quat_mul(rm.quat_conj(corrections[parent]), q)
+    return out
+
+
+def undo_rest_corrections(joint_rot: np.ndarray, corrections: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`apply_rest_corrections`."""
+    out = np.empty_like(joint_rot)
+    for b, parent in enumerate(skeleton.BODY_PARENTS):
+        q = rm.quat_mul(joint_rot[:, b], rm.quat_conj(corrections[b]))
+        out[:, b] = q if parent < 0 else rm.quat_mul(corrections[parent], q)
+    return out
+
+
+def conjugate(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``r q r⁻¹``: a rotation expressed in axes rotated by ``r``."""
+    return rm.quat_mul(rm.quat_mul(r, q), rm.quat_conj(r))
+
+
+def resample_uniform(times: np.ndarray, root_pos: np.ndarray, joint_rot: np.ndarray, fps: float):
+    """Resample frames given at increasing ``times`` (F,) [s] onto a uniform grid at ``fps`` [Hz].
+
+    Returns (root_pos (F', 3), joint_rot (F', B, 4)); the grid spans ``[times[0], times[-1]]``.
+    """
+    duration = times[-1] - times[0]
+    count = max(int(round(duration * fps)) + 1, 1)
+    grid = times[0] + np.linspace(0.0, duration, count)
+    idx = np.clip(np.searchsorted(times, grid, side="right") - 1, 0, len(times) - 2)
+    span = times[idx + 1] - times[idx]
+    w = np.clip((grid - times[idx]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    pos = root_pos[idx] * (1.0 - w)[:, None] + root_pos[idx + 1] * w[:, None]
+    rot = rm.quat_slerp(joint_rot[idx], joint_rot[idx + 1], np.broadcast_to(w[:, None], joint_rot.shape[:2]))
+    return pos, rot

@@ -1,0 +1,202 @@
+"""`MotionClip`: a motion on the canonical 22-body skeleton (host-side NumPy).
+
+Conventions (see :mod:`shapeverse_warp.body.skeleton`): Z up, metres, the character faces +X with its left
+along +Y; local joint rotations are relative to our T-pose rest (identity = rest); quaternions x, y, z, w.
+Body 0 (pelvis) holds the root rotation in the world. ``root_pos`` is the world position of the pelvis joint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, JOINT_REVOLUTE
+from shapeverse_warp.kernels.reference import math as rm
+from shapeverse_warp.kernels.reference import retarget as rr
+
+
+@dataclass
+class MotionClip:
+    """A reference motion on the canonical skeleton.
+
+    Attributes:
+        name: clip name ("walk", "run" or the file stem).
+        fps: frame rate [Hz].
+        joint_rot: local joint rotations (x, y, z, w) relative to the T-pose rest, shape (F, B, 4), B = 22;
+            body 0 is the root rotation in the world.
+        root_pos: world position of the pelvis joint [m], shape (F, 3), Z up.
+        loop: whether the clip loops; looping clips repeat with root drift accumulated across cycles (the
+            last frame is the first frame of the next cycle).
+        source_leg_length: thigh + shank length of the source skeleton [m] (hip-knee plus knee-ankle
+            distance), used to scale the root translation to other bodies.
+        source_betas: optional shape parameters of the source actor (AMASS files), shape (K,).
+        source_gender: optional gender of the source actor ("male", "female", "neutral").
+        cycle_yaw: heading change per cycle of a looping clip [rad]; None: the root's heading change from
+            the first frame to the last. Loaders of straight-line loops set 0 (the pelvis yaw of the last
+            frame often differs from the first by gait-phase mismatch, which is not a turn).
+        source_format: "deepmimic", "amass", "bvh" or "embedded".
+        mapped_joints: source joint names that drive a canonical body (for ``motion info``).
+        dropped_joints: source joint names that were folded into their parent or ignored.
+        metadata: free-form provenance (file, licence, conversion).
+    """
+
+    name: str
+    fps: float
+    joint_rot: np.ndarray
+    root_pos: np.ndarray
+    loop: bool = True
+    source_leg_length: float = 0.83
+    source_betas: np.ndarray | None = None
+    source_gender: str | None = None
+    cycle_yaw: float | None = None
+    source_format: str = "unknown"
+    mapped_joints: list[str] = field(default_factory=list)
+    dropped_joints: list[str] = field(default_factory=list)
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.joint_rot = np.asarray(self.joint_rot, dtype=np.float64)
+        self.root_pos = np.asarray(self.root_pos, dtype=np.float64)
+        frames = self.joint_rot.shape[0]
+        if self.joint_rot.shape != (frames, BODY_COUNT, 4):
+            raise ValueError(f"MotionClip.joint_rot: expected shape (F, {BODY_COUNT}, 4), got {self.joint_rot.shape}")
+        if self.root_pos.shape != (frames, 3):
+            raise ValueError(f"MotionClip.root_pos: expected shape ({frames}, 3), got {self.root_pos.shape}")
+        if frames < 1:
+            raise ValueError("MotionClip: zero frames")
+        if not self.fps > 0.0:
+            raise ValueError(f"MotionClip.fps: must be positive, got {self.fps}")
+        self.joint_rot = rm.quat_normalize(self.joint_rot)
+        self.fps = float(self.fps)
+
+    # --- sizes ---------------------------------------------------------------------------------------
+    @property
+    def frame_count(self) -> int:
+        """Number of frames F."""
+        return self.joint_rot.shape[0]
+
+    @property
+    def duration(self) -> float:
+        """Length of one cycle [s]: ``(F - 1) / fps``."""
+        return (self.frame_count - 1) / self.fps
+
+    @property
+    def root_rot(self) -> np.ndarray:
+        """Root rotation in the world (x, y, z, w), shape (F, 4)."""
+        return self.joint_rot[:, 0]
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        return BODY_NAMES
+
+    def cycle_displacement(self) -> np.ndarray:
+        """Root displacement over one cycle in the ground plane [m], shape (3,) (z = 0)."""
+        d = self.root_pos[-1] - self.root_pos[0]
+        return np.array([d[0], d[1], 0.0])
+
+    def cycle_heading_change(self) -> float:
+        """Heading change of the root over one cycle [rad], in (-π, π]."""
+        return rr.cycle_parameters(self.root_pos, self.root_rot, self.cycle_yaw)[0]
+
+    def mean_speed(self) -> float:
+        """Mean ground speed over the clip [m/s] (cycle displacement / duration)."""
+        return float(np.linalg.norm(self.cycle_displacement()) / self.duration) if self.duration > 0 else 0.0
+
+    # --- sampling ------------------------------------------------------------------------------------
+    def sample(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """Pose at arbitrary times [s]: (root_pos (S, 3) [m], joint_rot (S, B, 4)).
+
+        Rotations are slerped and the root position lerped between frames; looping clips wrap around
+        and accumulate the cycle's displacement and heading change; other clips clamp to [0, duration].
+        """
+        return rr.sample_clip(self.joint_rot, self.root_pos, self.fps, self.loop, times, self.cycle_yaw)
+
+    def velocities(self, times=None) -> tuple[np.ndarray, np.ndarray]:
+        """Finite-difference velocities at ``times`` (default: every frame).
+
+        Central differences over one frame interval (t ± 1/(2 fps)), clamped to the clip for non-looping
+        clips. Returns (root linear velocity (S, 3) [m/s], joint angular velocity (S, B, 3) [rad/s]); the
+        angular velocity of body ``b`` is the quaternion-log rate of its local rotation, expressed in the
+        parent frame (the world for the root).
+        """
+        times = np.arange(self.frame_count) / self.fps if times is None else np.atleast_1d(times)
+        half = 0.5 / self.fps
+        lo, hi = times - half, times + half
+        if not self.loop:
+            lo, hi = np.clip(lo, 0.0, self.duration), np.clip(hi, 0.0, self.duration)
+        dt = hi - lo
+        p_lo, q_lo = self.sample(lo)
+        p_hi, q_hi = self.sample(hi)
+        safe = np.where(dt > 0.0, dt, 1.0)
+        lin = np.where(dt[:, None] > 0.0, (p_hi - p_lo) / safe[:, None], 0.0)
+        ang = rm.quat_to_rotvec(rm.quat_mul(q_hi, rm.quat_conj(q_lo))) / safe[:, None, None]
+        ang = np.where(dt[:, None, None] > 0.0, ang, 0.0)
+        return lin, ang
+
+    # --- transforms ----------------------------------------------------------------------------------
+    def project_hinges(self, joint_types=None, axes=None) -> MotionClip:
+        """A copy where every revolute joint keeps only its twist about its hinge axis.
+
+        The simulated character's knees, elbows and toes are hinges; a reference they cannot reach would
+        make the pose reward unreachable. Args default to the skeleton's joint types and axes
+        (``skeleton.joint_types()``, ``skeleton.joint_axes()``), shapes (B,) and (B, 3).
+        """
+        from shapeverse_warp.body import skeleton
+
+        joint_types = skeleton.joint_types() if joint_types is None else np.asarray(joint_types)
+        axes = skeleton.joint_axes() if axes is None else np.asarray(axes, dtype=np.float64)
+        rot = self.joint_rot.copy()
+        for b in np.flatnonzero(joint_types == JOINT_REVOLUTE):
+            axis = axes[b] / np.linalg.norm(axes[b])
+            angle = rm.quat_twist_angle(rot[:, b], axis)
+            rot[:, b] = rm.quat_from_axis_angle(np.broadcast_to(axis, (len(angle), 3)), angle)
+        return replace(self, joint_rot=rot)
+
+    def hinge_angles(self, body: str, axis=None) -> np.ndarray:
+        """Signed twist angle [rad] per frame of one body's local rotation about its hinge axis."""
+        from shapeverse_warp.body import skeleton
+
+        b = skeleton.body_index(body)
+        axis = skeleton.joint_axes()[b] if axis is None else np.asarray(axis, dtype=np.float64)
+        return rm.quat_twist_angle(self.joint_rot[:, b], axis / np.linalg.norm(axis))
+
+    def resample(self, fps: float) -> MotionClip:
+        """The clip resampled at ``fps`` over the same duration (the last frame is kept)."""
+        if self.frame_count < 2:
+            return replace(self, fps=float(fps))
+        count = int(round(self.duration * fps)) + 1
+        times = np.linspace(0.0, self.duration, count)
+        # Sample inside one cycle only: the last time equals the duration, which must give the last frame.
+        pos, rot = rr.sample_clip(self.joint_rot, self.root_pos, self.fps, False, times)
+        return replace(self, fps=float(fps), joint_rot=rot, root_pos=pos)
+
+    # --- storage -------------------------------------------------------------------------------------
+    def to_npz(self, path) -> None:
+        """Write the clip as a compressed .npz (atomic)."""
+        import json
+
+        from shapeverse_warp.io.atomic import atomic_output
+
+        arrays = {
+            "format": np.array("shapeverse_motion_v1"),
+            "name": np.array(self.name),
+            "fps": np.array(self.fps),
+            "loop": np.array(self.loop),
+            "joint_rot": self.joint_rot.astype(np.float32),
+            "root_pos": self.root_pos.astype(np.float32),
+            "body_names": np.array(BODY_NAMES),
+            "source_leg_length": np.array(self.source_leg_length),
+            "source_format": np.array(self.source_format),
+            "cycle_yaw": np.array(np.nan if self.cycle_yaw is None else self.cycle_yaw),
+            "mapped_joints": np.array(self.mapped_joints, dtype=str),
+            "dropped_joints": np.array(self.dropped_joints, dtype=str),
+            "metadata": np.array(json.dumps(self.metadata, sort_keys=True)),
+        }
+        if self.source_betas is not None:
+            arrays["source_betas"] = np.asarray(self.source_betas, dtype=np.float32)
+        if self.source_gender is not None:
+            arrays["source_gender"] = np.array(self.source_gender)
+        with atomic_output(path, suffix=".npz") as tmp:
+            with open(tmp, "wb") as handle:
+                np.savez_compressed(handle, **arrays)

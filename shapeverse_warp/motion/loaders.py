@@ -1,0 +1,142 @@
+"""`load_motion(name_or_path)`: embedded clips by name, or a file whose format is detected from its content.
+
+Formats (see docs/MOTION.md):
+
+* ``walk``, ``run``: embedded clips converted from DeepMimic (``shapeverse_warp/motion/data/*.npz``).
+* Our own clip files (``.npz`` with ``format = shapeverse_motion_v1``, written by :meth:`MotionClip.to_npz`).
+* AMASS ``.npz`` (a zip archive with a ``poses`` array): :mod:`shapeverse_warp.motion.amass`.
+* BVH (text starting with ``HIERARCHY``): :mod:`shapeverse_warp.motion.bvh`.
+* DeepMimic JSON (text starting with ``{`` and holding ``Frames``): :mod:`shapeverse_warp.motion.deepmimic`.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from shapeverse_warp.errors import MotionFormatError
+from shapeverse_warp.motion import _common
+from shapeverse_warp.motion.clip import MotionClip
+
+DATA_DIR = Path(__file__).parent / "data"
+EMBEDDED = ("walk", "run")
+NATIVE_FORMAT = "shapeverse_motion_v1"
+
+
+def embedded_path(name: str) -> Path:
+    """Path of an embedded clip file."""
+    return DATA_DIR / f"{name}.npz"
+
+
+def detect_format(path) -> str:
+    """``"native"``, ``"amass"``, ``"bvh"`` or ``"deepmimic"`` from the file's first bytes (and keys)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(512)
+    except FileNotFoundError:
+        raise MotionFormatError(f"{path}: no such motion file (embedded clips: {', '.join(EMBEDDED)})") from None
+    if head.startswith(b"PK"):
+        try:
+            with zipfile.ZipFile(path) as archive:
+                names = {n[:-4] if n.endswith(".npy") else n for n in archive.namelist()}
+        except zipfile.BadZipFile:
+            raise _common.fail(path, "archive", "not a readable .npz (truncated file?)") from None
+        if "format" in names and "joint_rot" in names:
+            return "native"
+        if "poses" in names:
+            return "amass"
+        raise _common.fail(path, "poses", f"missing key (an AMASS .npz holds 'poses'; found {sorted(names)})")
+    text = head.lstrip(b"\xef\xbb\xbf").lstrip()
+    if text[:9].upper() == b"HIERARCHY":
+        return "bvh"
+    if text.startswith(b"{"):
+        return "deepmimic"
+    if not head:
+        raise _common.fail(path, "content", "empty file")
+    raise _common.fail(path, "content", "unknown motion format (expected AMASS .npz, BVH or DeepMimic JSON)")
+
+
+def _optional_float(data, key):
+    if key not in data:
+        return None
+    value = float(data[key])
+    return None if np.isnan(value) else value
+
+
+def load_native(path) -> MotionClip:
+    """Read a clip written by :meth:`MotionClip.to_npz`."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for key in ("joint_rot", "root_pos", "fps", "loop"):
+                if key not in data:
+                    raise _common.fail(path, key, "missing key")
+            joint_rot = data["joint_rot"].astype(np.float64)
+            root_pos = data["root_pos"].astype(np.float64)
+            if joint_rot.ndim != 3 or joint_rot.shape[0] == 0:
+                raise _common.fail(path, "joint_rot", f"expected (F, 22, 4) with F > 0, got {joint_rot.shape}")
+            _common.check_finite(path, "joint_rot", joint_rot)
+            _common.check_finite(path, "root_pos", root_pos)
+            joint_rot = _common.check_unit_quats(path, "joint_rot", joint_rot)
+            meta = json.loads(str(data["metadata"])) if "metadata" in data else {}
+            clip = MotionClip(
+                name=str(data["name"]) if "name" in data else path.stem,
+                fps=float(data["fps"]),
+                joint_rot=joint_rot,
+                root_pos=root_pos,
+                loop=bool(data["loop"]),
+                source_leg_length=float(data["source_leg_length"]) if "source_leg_length" in data else 0.83,
+                source_betas=data["source_betas"].astype(np.float64) if "source_betas" in data else None,
+                source_gender=str(data["source_gender"]) if "source_gender" in data else None,
+                source_format=str(data["source_format"]) if "source_format" in data else "native",
+                cycle_yaw=_optional_float(data, "cycle_yaw"),
+                mapped_joints=[str(x) for x in data["mapped_joints"]] if "mapped_joints" in data else [],
+                dropped_joints=[str(x) for x in data["dropped_joints"]] if "dropped_joints" in data else [],
+                metadata=meta,
+            )
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise _common.fail(path, "archive", f"unreadable ({exc}); truncated file?") from None
+    except ValueError as exc:
+        if isinstance(exc, MotionFormatError):
+            raise
+        raise _common.fail(path, "arrays", str(exc)) from None
+    return clip
+
+
+def load_motion(name_or_path, **options) -> MotionClip:
+    """Load an embedded clip (``"walk"``, ``"run"``) or a motion file (format detected from content).
+
+    ``options`` go to the format's loader (e.g. ``scale`` and ``name_map`` for BVH).
+
+    Raises:
+        MotionFormatError: unknown name, missing file, or a file that cannot be read (the message names
+            the file and the field).
+    """
+    key = str(name_or_path)
+    if key in EMBEDDED and not Path(key).exists():
+        clip = load_native(embedded_path(key))
+        clip.source_format = "embedded"
+        return clip
+    path = Path(key).expanduser()
+    if not path.exists():
+        raise MotionFormatError(f"{path}: no such motion file (embedded clips: {', '.join(EMBEDDED)})")
+    kind = detect_format(path)
+    if kind == "native":
+        return load_native(path)
+    if kind == "amass":
+        from shapeverse_warp.motion.amass import load_amass
+
+        return load_amass(path, **options)
+    if kind == "bvh":
+        from shapeverse_warp.motion.bvh import load_bvh
+
+        return load_bvh(path, **options)
+    from shapeverse_warp.motion.deepmimic import load_deepmimic
+
+    return load_deepmimic(path, **options)

@@ -1,0 +1,248 @@
+"""`ReferenceMotion`: a clip retargeted to a batch of bodies, evaluated on the device for every env.
+
+Usage::
+
+    ref = ReferenceMotion(load_motion("walk"), bodies, device="cuda:0")
+    state = ref.allocate_state(env_count)
+    ref.evaluate(times, state)        # times: wp.array(dtype=float), shape (env_count,), seconds
+
+``evaluate`` only launches a kernel (no host synchronisation, no allocation), so it can be captured in a
+CUDA graph. Env ``e`` uses body ``e % bodies.count``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from shapeverse_warp.body import skeleton
+from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.kernels import retarget as kr
+from shapeverse_warp.motion.clip import MotionClip
+
+END_EFFECTOR_INDICES = np.array([skeleton.body_index(n) for n in skeleton.END_EFFECTORS], dtype=np.int32)
+
+
+def leg_length(joint_offset: np.ndarray) -> np.ndarray:
+    """Thigh + shank length [m] per body (mean of both sides), from joint offsets (N, B, 3) -> (N,)."""
+    total = 0.0
+    for side in ("left", "right"):
+        for part in ("knee", "ankle"):
+            total = total + np.linalg.norm(joint_offset[:, skeleton.body_index(f"{side}_{part}")], axis=-1)
+    return total / 2.0
+
+
+@dataclass
+class ReferenceState:
+    """Reference state of every env (struct of Warp arrays, preallocated; N envs, B = 22 bodies).
+
+    Attributes:
+        body_pos: world position of each body frame (its joint) [m], shape (N, B), vec3.
+        body_quat: world orientation of each body (x, y, z, w), shape (N, B), quat.
+        body_lin_vel: world linear velocity of each body frame origin [m/s], shape (N, B), vec3.
+        body_ang_vel: world angular velocity of each body [rad/s], shape (N, B), vec3.
+        joint_q: local joint rotation relative to the T-pose (x, y, z, w), shape (N, B), quat; body 0 holds
+            the root's world rotation.
+        joint_ang_vel: local joint angular velocity in the parent frame [rad/s], shape (N, B), vec3; body 0
+            holds the root's world angular velocity.
+        com: whole-body centre of mass [m], shape (N,), vec3.
+        end_effector_pos: positions of ``skeleton.END_EFFECTORS`` (wrists, ankles) [m], shape (N, 4), vec3.
+    """
+
+    body_pos: wp.array
+    body_quat: wp.array
+    body_lin_vel: wp.array
+    body_ang_vel: wp.array
+    joint_q: wp.array
+    joint_ang_vel: wp.array
+    com: wp.array
+    end_effector_pos: wp.array
+
+    @classmethod
+    def allocate(cls, env_count: int, device=None) -> ReferenceState:
+        """Arrays for ``env_count`` envs on ``device`` (contents undefined until evaluated)."""
+        shape = (env_count, skeleton.BODY_COUNT)
+        return cls(
+            body_pos=wp.empty(shape, dtype=wp.vec3, device=device),
+            body_quat=wp.empty(shape, dtype=wp.quat, device=device),
+            body_lin_vel=wp.empty(shape, dtype=wp.vec3, device=device),
+            body_ang_vel=wp.empty(shape, dtype=wp.vec3, device=device),
+            joint_q=wp.empty(shape, dtype=wp.quat, device=device),
+            joint_ang_vel=wp.empty(shape, dtype=wp.vec3, device=device),
+            com=wp.empty(env_count, dtype=wp.vec3, device=device),
+            end_effector_pos=wp.empty((env_count, len(END_EFFECTOR_INDICES)), dtype=wp.vec3, device=device),
+        )
+
+    @property
+    def env_count(self) -> int:
+        return self.body_pos.shape[0]
+
+    def numpy(self) -> dict[str, np.ndarray]:
+        """Host copies of every field (synchronises)."""
+        return {name: getattr(self, name).numpy() for name in self.__dataclass_fields__}
+
+
+class ReferenceMotion:
+    """A clip retargeted to a batch of bodies, on one device.
+
+    Args:
+        clip: the motion on the canonical skeleton.
+        bodies: the characters; env ``e`` uses body ``e % bodies.count``.
+        device: Warp device (default: the current one).
+        joint_types: joint type per body (B,) used to project the clip onto the hinges (default: the
+            skeleton's); pass ``skeleton.joint_types(revolute_as_spherical=True)`` to keep full rotations.
+
+    Attributes:
+        leg_scale: root-translation scale per body, body leg length / source leg length, shape (Nb,).
+        root_height_offset: root lift per body [m], shape (Nb,): the lowest capsule point over the clip
+            (root at ``leg_scale * clip.root_pos``) then touches z = 0.
+    """
+
+    def __init__(self, clip: MotionClip, bodies: BodyBatch, device=None, joint_types=None):
+        self.device = wp.get_device(device)
+        self.clip = clip.project_hinges(joint_types)
+        self.bodies = bodies
+        self.leg_scale = (leg_length(bodies.joint_offset) / clip.source_leg_length).astype(np.float32)
+        psi, _, _ = _cycle(self.clip)
+        self.cycle_yaw = float(psi)
+        d = self.device
+        f32 = np.float32
+        self._parents = wp.array(skeleton.BODY_PARENTS, dtype=int, device=d)
+        self._joint_offset = wp.array(bodies.joint_offset.astype(f32), dtype=wp.vec3, device=d)
+        self._mass = wp.array(bodies.mass.astype(f32), dtype=float, device=d)
+        self._com = wp.array(bodies.com.astype(f32), dtype=wp.vec3, device=d)
+        self._leg_scale = wp.array(self.leg_scale, dtype=float, device=d)
+        self._end_effectors = wp.array(END_EFFECTOR_INDICES, dtype=int, device=d)
+        self._clip_joint_rot = wp.array(self.clip.joint_rot.astype(f32), dtype=wp.quat, device=d)
+        self._clip_root_pos = wp.array(self.clip.root_pos.astype(f32), dtype=wp.vec3, device=d)
+        self._root_height_offset = wp.zeros(bodies.count, dtype=float, device=d)
+        self._compute_root_height_offsets()
+        self.root_height_offset = self._root_height_offset.numpy()
+
+    # --- properties ----------------------------------------------------------------------------------
+    @property
+    def duration(self) -> float:
+        """Length of one clip cycle [s]."""
+        return self.clip.duration
+
+    @property
+    def fps(self) -> float:
+        """Clip frame rate [Hz]."""
+        return self.clip.fps
+
+    @property
+    def body_count(self) -> int:
+        return skeleton.BODY_COUNT
+
+    def allocate_state(self, env_count: int) -> ReferenceState:
+        """A :class:`ReferenceState` for ``env_count`` envs on this device."""
+        return ReferenceState.allocate(env_count, self.device)
+
+    # --- launches ------------------------------------------------------------------------------------
+    def _compute_root_height_offsets(self):
+        b = self.bodies
+        d = self.device
+        f32 = np.float32
+        shape = (b.count, skeleton.BODY_COUNT)
+        wp.launch(
+            kr.root_height_offset_kernel,
+            dim=b.count,
+            inputs=[
+                self._parents,
+                self._joint_offset,
+                wp.array(b.capsule_center.astype(f32), dtype=wp.vec3, device=d),
+                wp.array(b.capsule_axis.astype(f32), dtype=wp.vec3, device=d),
+                wp.array(b.capsule_half_length.astype(f32), dtype=float, device=d),
+                wp.array(b.capsule_radius.astype(f32), dtype=float, device=d),
+                self._leg_scale,
+                self._clip_joint_rot,
+                self._clip_root_pos,
+            ],
+            outputs=[
+                wp.empty(shape, dtype=wp.vec3, device=d),
+                wp.empty(shape, dtype=wp.quat, device=d),
+                self._root_height_offset,
+            ],
+            device=d,
+        )
+
+    def evaluate(self, times: wp.array, out: ReferenceState) -> None:
+        """Reference state of every env at its clip time.
+
+        Args:
+            times: clip time per env [s], ``wp.array(dtype=float)`` of shape (env_count,) on this device.
+                Looping clips wrap (root drift accumulates); others clamp to [0, duration].
+            out: preallocated state with ``env_count`` rows, written in place.
+        """
+        wp.launch(
+            kr.evaluate_reference_kernel,
+            dim=times.shape[0],
+            inputs=[
+                self._parents,
+                self._joint_offset,
+                self._mass,
+                self._com,
+                self._leg_scale,
+                self._root_height_offset,
+                self._end_effectors,
+                self._clip_joint_rot,
+                self._clip_root_pos,
+                float(self.clip.fps),
+                int(self.clip.loop),
+                self.cycle_yaw,
+                times,
+            ],
+            outputs=[
+                out.body_pos,
+                out.body_quat,
+                out.body_lin_vel,
+                out.body_ang_vel,
+                out.joint_q,
+                out.joint_ang_vel,
+                out.com,
+                out.end_effector_pos,
+            ],
+            device=self.device,
+        )
+
+    # --- host helpers --------------------------------------------------------------------------------
+    def evaluate_times(self, times, body: int = 0) -> dict[str, np.ndarray]:
+        """Reference state of one body at host ``times`` [s] (S,): dict of NumPy arrays with a leading S axis.
+
+        For analysis and the CLI (allocates and synchronises).
+        """
+        times = np.atleast_1d(np.asarray(times, dtype=np.float32))
+        if not 0 <= body < self.bodies.count:
+            raise IndexError(f"body {body} out of range for {self.bodies.count} bodies")
+        sub = ReferenceMotion.__new__(ReferenceMotion)
+        sub.__dict__.update(self.__dict__)
+        # A single-body view: env e uses body e % 1 = 0, so select that body's arrays.
+        sel = slice(body, body + 1)
+        sub._joint_offset = self._joint_offset[sel]
+        sub._mass = self._mass[sel]
+        sub._com = self._com[sel]
+        sub._leg_scale = self._leg_scale[sel]
+        sub._root_height_offset = self._root_height_offset[sel]
+        state = ReferenceState.allocate(len(times), self.device)
+        sub.evaluate(wp.array(times, dtype=float, device=self.device), state)
+        return state.numpy()
+
+    def evaluate_clip(self, body: int = 0, fps: float | None = None, cycles: int = 1) -> dict[str, np.ndarray]:
+        """Reference state of one body over ``cycles`` clip cycles sampled at ``fps`` (default the clip's).
+
+        Returns the dict of :meth:`evaluate_times` plus ``times`` [s], shape (S,).
+        """
+        fps = self.clip.fps if fps is None else float(fps)
+        count = int(round(self.clip.duration * cycles * fps)) + 1
+        times = np.arange(count) / fps
+        out = self.evaluate_times(times, body)
+        out["times"] = times
+        return out
+
+
+def _cycle(clip: MotionClip):
+    from shapeverse_warp.kernels.reference import retarget as rr
+
+    return rr.cycle_parameters(clip.root_pos, clip.root_rot, clip.cycle_yaw)
