@@ -60,3 +60,23 @@ def test_preview_errors(tmp_path, rollout):
     with pytest.raises(ExportError, match="frames"):
         write_preview_png(rollout, tmp_path / "x.png", frames=[0, 99])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_usd_cli_summary_and_preview(tmp_path, rollout, capsys):
+    import argparse
+    import json
+
+    from shapeverse_warp.io import cli
+
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    stage = write_usd(rollout, tmp_path / "c.usda", progress=False)
+    args = parser.parse_args(["usd", "summary", str(stage), "--json", str(tmp_path / "s.json")])
+    assert args.func(args) == 0
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["time_codes"] == [0.0, rollout.frame_count - 1.0]
+    assert [c["capsules"] for c in summary["characters"]] == [22] * rollout.character_count
+    args = parser.parse_args(["usd", "preview", str(stage), "--png", str(tmp_path / "p.png"), "--frames", "3"])
+    assert args.func(args) == 0
+    assert image.imread(tmp_path / "p.png")[..., :3].var() > 0.005
+    capsys.readouterr()
