@@ -211,3 +211,42 @@ def test_metrics_csv_new_keys_extend_the_header(tmp_path):
     MetricsCSV(tmp_path / "metrics.csv", resume_iteration=2)
     with open(tmp_path / "metrics.csv", newline="") as file:
         assert [row["iteration"] for row in csv.DictReader(file)] == ["1", "2"]
+
+
+class _TwoStepEnv:
+    """Episodes of two steps cut by the time limit; final_obs differ from every reset/step observation."""
+
+    num_envs, num_obs, num_actions, max_episode_length = 2, 1, 1, 2
+    device = torch.device("cpu")
+
+    def __init__(self, with_final_obs):
+        self.with_final_obs = with_final_obs
+        self.count = 0
+
+    def reset(self):
+        return torch.tensor([[1.0], [-1.0]])
+
+    def step(self, actions):
+        self.count += 1
+        time_outs = torch.full((2,), self.count % 2 == 0)
+        extras = {"time_outs": time_outs, "log": {"term": 0.5}}
+        if self.with_final_obs:
+            extras["final_obs"] = torch.tensor([[3.0], [-2.0]])
+        return self.reset(), torch.ones(2), time_outs.clone(), extras
+
+
+@pytest.mark.parametrize("with_final_obs", [True, False])
+def test_time_outs_are_bootstrapped(with_final_obs):
+    cfg = _toy_cfg(num_steps_per_env=4, normalize_observations=False, gamma=0.9)
+    runner = OnPolicyRunner(_TwoStepEnv(with_final_obs), cfg, log_dir=None, seed=0, progress_bar=False)
+    runner._collect(runner.env.reset())
+    with torch.no_grad():
+        if with_final_obs:  # V of the state reached before the reset
+            bootstrap = runner.actor_critic.evaluate(torch.tensor([[3.0], [-2.0]]))
+        else:  # rsl_rl's approximation: V of the observation the action was taken at
+            bootstrap = runner.actor_critic.evaluate(torch.tensor([[1.0], [-1.0]]))
+    rewards = runner.storage.rewards
+    torch.testing.assert_close(rewards[0], torch.ones(2))
+    torch.testing.assert_close(rewards[1], 1.0 + 0.9 * bootstrap)
+    torch.testing.assert_close(rewards[3], 1.0 + 0.9 * bootstrap)
+    assert runner.storage.dones[1].all() and not runner.storage.dones[2].any()
