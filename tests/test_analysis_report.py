@@ -95,7 +95,9 @@ def test_report_directions_hold(tmp_path):
     assert data["bodies"]["large"]["tracking"]["mpjpe_mm"] == pytest.approx(10.0)
     assert data["bodies"]["base"]["gait"]["cadence"] == pytest.approx(120.0)
     assert data["bodies"]["large"]["gait"]["cadence"] == pytest.approx(100.0)
-    assert data["reference"] is not None  # built from reference_pos of the first body
+    # Default reference: the "base" body's reference_pos (same walk offset by 1 cm in z).
+    assert data["reference"]["meta"]["bmi"] == pytest.approx(data["bodies"]["base"]["meta"]["bmi"])
+    assert data["reference"]["gait"]["cadence"] == pytest.approx(120.0)
 
 
 def test_report_directions_do_not_hold(tmp_path):

@@ -283,8 +283,10 @@ def analyze_run(
         gait = analyze_gait(rollout, index, skip_seconds=skip_seconds, **gait_options)
         analyses.append(BodyAnalysis(name, meta, tracking, gait))
     if reference_rollout is None:
-        first = _entries(rollouts)[0]
-        reference_rollout = reference_from_rollout(first[1], first[2])
+        # The base body's own retargeted reference (the first body when none is called "base").
+        entries = _entries(rollouts)
+        pick = next((i for i, a in enumerate(analyses) if str(a.meta.get("preset", "")).lower() == "base"), 0)
+        reference_rollout = reference_from_rollout(entries[pick][1], entries[pick][2])
     ref_gait, ref_meta = None, None
     if reference_rollout is not None:
         ref_meta = _default_meta("reference", reference_rollout, 0)
@@ -310,7 +312,7 @@ def write_report(
         rollouts: one Rollout (each of its N characters is a body, named by ``bodies.names``) or a dict
             name -> Rollout (a Rollout with N > 1 characters gives bodies "name/body_name").
         reference_rollout: the retargeted reference clip (its first character is analysed); by default the
-            ``reference_pos`` of the first body, when present.
+            ``reference_pos`` of the body whose preset is "base" (else the first body), when present.
         metadata: optional name -> {"height_m"/"height", "mass_kg"/"mass", "bmi", "theta", "preset", ...}
             overriding what is computed from the bodies; key "reference" for the reference.
         base: name of the body the highest-BMI body is compared with (default: preset "base", else the
