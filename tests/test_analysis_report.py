@@ -129,3 +129,17 @@ def test_report_from_one_rollout_with_several_bodies(tmp_path):
     assert lit["high"] == "large" and lit["low"] == "base"  # the preset "base" is the comparison body
     # Same gait for all: no direction holds; equal values read "does not hold" (difference 0).
     assert lit["status"] == DOES_NOT_HOLD and lit["difference"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_report_with_a_body_that_never_walks(tmp_path):
+    standing = _walk("large", 1.0, 1.35, BASE, frames=90)
+    standing.foot_contact[:] = True  # both feet down the whole time: no heel strike, no cycle
+    standing.done = np.zeros((90, 1), dtype=bool)
+    standing.done[60, 0] = True
+    text = write_report(tmp_path, {"base": _walk("base", 1.0, 1.0, BASE), "large": standing}).read_text()
+    statuses, data = _statuses(tmp_path)
+    assert set(statuses.values()) == {NOT_MEASURABLE}
+    assert data["bodies"]["large"]["gait"]["cycles"] == 0
+    assert data["bodies"]["large"]["tracking"]["success"] == 0.0
+    assert data["bodies"]["large"]["mean_knee_curve_deg"] is None
+    assert "no complete gait cycle" in text
