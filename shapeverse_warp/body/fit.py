@@ -240,3 +240,27 @@ def fit_capsules(
         mesh_stature=float(vertices[:, 2].max() - vertices[:, 2].min()),
         height=top - bottom,
     )
+
+
+def batch_from_fits(fits: list[CapsuleFit], betas=None, gender="neutral", names=None):
+    """A :class:`~shapeverse_warp.body.character.BodyBatch` from direct capsule fits (no shape space).
+
+    COM = capsule centre; inertia = solid capsule of the fitted mass (closed form, as the kernel).
+    ``betas`` defaults to zeros of shape (N, 2); ``gender`` a str or one per fit.
+    """
+    from shapeverse_warp.body.character import BodyBatch
+    from shapeverse_warp.kernels.reference.body import capsule_inertia
+
+    n = len(fits)
+    stack = {k: np.stack([getattr(f, k) for f in fits]) for k in (
+        "joint_offset", "capsule_center", "capsule_axis", "capsule_half_length", "capsule_radius", "mass")}
+    betas = np.zeros((n, 2)) if betas is None else np.atleast_2d(np.asarray(betas, dtype=np.float64))
+    return BodyBatch(
+        betas=betas,
+        gender=[gender] * n if isinstance(gender, str) else list(gender),
+        com=stack["capsule_center"].copy(),
+        inertia=capsule_inertia(stack["mass"], stack["capsule_radius"], stack["capsule_half_length"],
+                                stack["capsule_axis"]),
+        names=list(names) if names is not None else [],
+        **stack,
+    )
