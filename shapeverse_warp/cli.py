@@ -19,6 +19,7 @@ from shapeverse_warp.errors import ShapeverseError
 SUBCOMMAND_MODULES = (
     "shapeverse_warp.body.cli",
     "shapeverse_warp.motion.cli",
+    "shapeverse_warp.io.cli",
 )
 
 

@@ -1,0 +1,61 @@
+"""Build an :class:`ImitationEnv` from body specs and a clip name: the one place that assembles the parts."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from shapeverse_warp.body.presets import PRESETS
+from shapeverse_warp.body.select import resolve_bodies
+from shapeverse_warp.body.shape_space import default_shape_space
+from shapeverse_warp.env.imitation_env import EnvConfig, ImitationEnv, RewardConfig, shape_features
+from shapeverse_warp.motion.loaders import load_motion
+from shapeverse_warp.sim.world import ControlConfig, SimConfig
+
+BASE_PRESET = "base"
+
+
+@lru_cache(maxsize=1)
+def population_shape_statistics(sample_count: int = 512, seed: int = 7) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and std of the capsule lengths/radii over a seeded adult population (β ~ N(0, 1), clipped to
+    ±2.5, half male, half female): the normalization of the body-shape observation."""
+    rng = np.random.default_rng(seed)
+    space = default_shape_space()
+    betas = np.clip(rng.normal(size=(sample_count, 2)), -2.5, 2.5)
+    gender = ["male" if i % 2 == 0 else "female" for i in range(sample_count)]
+    features = shape_features(space.bodies_from_betas(betas, gender=gender))
+    return features.mean(axis=0), features.std(axis=0)
+
+
+def tile_bodies(specs, num_envs: int):
+    """Bodies for ``num_envs`` envs: env i gets ``specs[i % len(specs)]``."""
+    unique = resolve_bodies(specs)
+    return unique.select(np.arange(num_envs) % unique.count)
+
+
+def base_body():
+    """The base body B (θ = 0): the ``base`` preset."""
+    return resolve_bodies([BASE_PRESET])
+
+
+def make_env(body_specs, motion: str, env_cfg: EnvConfig, reward_cfg: RewardConfig | None = None,
+             sim_cfg: SimConfig | None = None, control_cfg: ControlConfig | None = None, device=None,
+             base=None) -> ImitationEnv:
+    """An imitation env for the given bodies (preset names or body dicts) and clip (name or path).
+
+    Args:
+        base: the base body B as a one-body BodyBatch (default: the ``base`` preset).
+    """
+    bodies = tile_bodies(body_specs, env_cfg.num_envs)
+    base = base_body() if base is None else base
+    clip = load_motion(motion)
+    mean, std = population_shape_statistics()
+    return ImitationEnv(
+        bodies, clip, env_cfg, reward_cfg or RewardConfig(), sim_cfg or SimConfig(), control_cfg or ControlConfig(),
+        base_betas=base.betas[0], base_subtree_mass=base.subtree_mass[0], shape_mean=mean, shape_std=std,
+        device=device,
+    )
+
+
+__all__ = ["make_env", "population_shape_statistics", "tile_bodies", "base_body", "PRESETS"]

@@ -1,0 +1,383 @@
+"""`ImitationEnv`: a population of shape-varied characters imitating one clip, behind the VecEnv seam.
+
+Orchestration only: every number is computed by a kernel (kernels/imitation.py, kernels/pd.py, the
+retargeting kernel) on the simulation device; torch sees zero-copy views of the Warp arrays. One
+``step`` is, in order (all launches, no host synchronisation, captured in one graph when possible):
+
+1. actions -> clipped, scaled PD offsets per body;
+2. reference at t + dt -> PD targets;  3. substeps (PD torques every substep, solver);
+4. clip time += dt;  5. canonical state read back;  6. reward terms;  7. termination;
+8. final observation (before reset, for time-out bootstrapping);
+9. reset of done envs at a random clip phase (reference state initialization), state written;
+10. reference at the next frame -> observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import warp as wp
+
+from shapeverse_warp.body import skeleton
+from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.errors import ConfigError
+from shapeverse_warp.kernels import imitation as ki
+from shapeverse_warp.motion.clip import MotionClip
+from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState
+from shapeverse_warp.sim.world import CharacterWorlds, ControlConfig, SimConfig
+
+REWARD_TERMS = ("pose", "velocity", "end_effector", "com", "imitation", "energy", "theta", "total")
+"""Columns of ``ImitationEnv.reward_terms`` (and the keys logged as ``reward/<term>``)."""
+
+TERMINATION_CAUSES = ("fall", "contact", "tracking", "time_out", "invalid")
+"""Termination cause codes 1..5 (0 = running), logged as ``termination/<cause>``."""
+
+
+@dataclass
+class RewardConfig:
+    """Reward settings (hydra group ``reward``).
+
+    Attributes:
+        weights: w_p, w_v, w_e, w_c of the imitation reward R_i.
+        scales: exponent scales of r_p, r_v, r_e, r_c (DeepMimic: 2, 0.1, 40, 10).
+        energy_k: k in R_e = exp(-k Σ_J ‖m_J τ_J‖²) [1/(kg N m)²]; calibrated so that PD tracking of the
+            walk by the base body gives R_e ≈ 0.5 (scripts/calibrate_energy_k.py, docs/REWARD.md).
+        theta_scale: θ = min(theta_max, theta_scale · ‖β − β_base‖).
+        theta_max: upper bound of θ.
+    """
+
+    weights: tuple = (0.65, 0.1, 0.15, 0.1)
+    scales: tuple = (2.0, 0.1, 40.0, 10.0)
+    energy_k: float = 1.0e-9
+    theta_scale: float = 0.1
+    theta_max: float = 0.5
+
+    def validate(self):
+        if len(self.weights) != 4 or len(self.scales) != 4:
+            raise ConfigError("reward.weights and reward.scales: expected 4 values each (pose, vel, ee, com)")
+        if min(self.weights) < 0 or min(self.scales) < 0:
+            raise ConfigError(f"reward: weights and scales must be >= 0, got {self.weights}, {self.scales}")
+        if not (0.0 <= self.theta_max <= 1.0):
+            raise ConfigError(f"reward.theta_max: must lie in [0, 1], got {self.theta_max}")
+        if self.energy_k < 0 or self.theta_scale < 0:
+            raise ConfigError("reward.energy_k and reward.theta_scale must be >= 0")
+
+
+@dataclass
+class EnvConfig:
+    """Environment settings (hydra group ``env``).
+
+    Attributes:
+        num_envs: number of environments (one character each).
+        max_episode_length: frames before a time-out.
+        early_termination: end episodes on fall, non-foot contact and tracking failure.
+        pelvis_fraction: fall when the pelvis is below this fraction of standing height.
+        head_fraction: fall when the head is below this fraction of standing height.
+        contact_height: a non-foot capsule whose lowest point is below this height [m] touches the ground.
+        tracking_threshold: mean body-position error [m] that ends an episode (PHC: 0.25).
+        velocity_bound: linear speed [m/s] beyond which a world counts as exploded (angular: 4×).
+        random_start: reset at a random clip phase (else at t = 0).
+        seed: seed of the reset phases.
+        use_graph: capture the whole step in one graph.
+    """
+
+    num_envs: int = 8
+    max_episode_length: int = 300
+    early_termination: bool = True
+    pelvis_fraction: float = 0.3
+    head_fraction: float = 0.5
+    contact_height: float = 0.005
+    tracking_threshold: float = 0.25
+    velocity_bound: float = 50.0
+    random_start: bool = True
+    seed: int = 0
+    use_graph: bool = True
+    extra: dict = field(default_factory=dict)
+
+
+def shape_state(bodies: BodyBatch, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """Body-shape state s_b: capsule lengths and radii per body, normalized, shape (N, 2B)."""
+    return ((shape_features(bodies) - mean) / std).astype(np.float32)
+
+
+def shape_features(bodies: BodyBatch) -> np.ndarray:
+    """Raw capsule lengths (2·half-length + 2·radius) and radii [m], shape (N, 2B)."""
+    length = 2.0 * bodies.capsule_half_length + 2.0 * bodies.capsule_radius
+    return np.concatenate([length, bodies.capsule_radius], axis=1)
+
+
+def theta_of(betas: np.ndarray, base_betas: np.ndarray, cfg: RewardConfig) -> np.ndarray:
+    """θ per body from the shape distance to the base body; 0 for the base body itself."""
+    k = min(betas.shape[1], len(base_betas))
+    distance = np.linalg.norm(betas[:, :k] - np.asarray(base_betas)[None, :k], axis=1)
+    return np.minimum(cfg.theta_max, cfg.theta_scale * distance).astype(np.float32)
+
+
+class ImitationEnv:
+    """Batched imitation environment (rsl_rl-shaped VecEnv).
+
+    Args:
+        bodies: one body per env (``bodies.count == env_cfg.num_envs``).
+        clip: the reference motion on the canonical skeleton.
+        env_cfg, reward_cfg, sim_cfg, control_cfg: settings.
+        base_betas: β of the base body B (θ = 0 there).
+        base_subtree_mass: m_J of the base body [kg], (B,), for gain scaling.
+        shape_mean, shape_std: population statistics of :func:`shape_features`, (2B,).
+        device: Warp device ("cpu", "cuda:0").
+    """
+
+    def __init__(self, bodies: BodyBatch, clip: MotionClip, env_cfg: EnvConfig, reward_cfg: RewardConfig,
+                 sim_cfg: SimConfig, control_cfg: ControlConfig, base_betas: np.ndarray,
+                 base_subtree_mass: np.ndarray, shape_mean: np.ndarray, shape_std: np.ndarray, device=None):
+        reward_cfg.validate()
+        if env_cfg.num_envs < 1:
+            raise ConfigError(f"env.num_envs: must be >= 1, got {env_cfg.num_envs}")
+        if bodies.count != env_cfg.num_envs:
+            raise ConfigError(f"env.num_envs is {env_cfg.num_envs} but {bodies.count} bodies were given")
+        self.cfg = env_cfg
+        self.reward_cfg = reward_cfg
+        self.wp_device = wp.get_device(device)
+        self.device = torch.device(str(self.wp_device))
+        self.num_envs = env_cfg.num_envs
+        self.max_episode_length = env_cfg.max_episode_length
+        self.clip = clip
+        self.base_betas = np.asarray(base_betas, dtype=np.float64)
+        self.base_subtree_mass = np.asarray(base_subtree_mass, dtype=np.float64)
+        self.shape_mean = np.asarray(shape_mean, dtype=np.float64)
+        self.shape_std = np.maximum(np.asarray(shape_std, dtype=np.float64), 1e-6)
+
+        self.sim = CharacterWorlds(bodies, sim_cfg, control_cfg, device=self.wp_device,
+                                   base_subtree_mass=self.base_subtree_mass)
+        self.frame_dt = self.sim.frame_dt
+        types = self.sim._types_np
+        self._setup_actions(types, control_cfg)
+        body_count = skeleton.BODY_COUNT
+        self.shape_size = 2 * body_count
+        self.num_obs = ki.observation_size(body_count, self.shape_size)
+
+        dev = self.wp_device
+        n = self.num_envs
+        self.obs = wp.zeros((n, self.num_obs), dtype=float, device=dev)
+        self.final_obs = wp.zeros((n, self.num_obs), dtype=float, device=dev)
+        self.actions = wp.zeros((n, self.num_actions), dtype=float, device=dev)
+        self.rewards = wp.zeros(n, dtype=float, device=dev)
+        self.reward_terms = wp.zeros((n, len(REWARD_TERMS)), dtype=float, device=dev)
+        self.done = wp.zeros(n, dtype=int, device=dev)
+        self.time_out = wp.zeros(n, dtype=int, device=dev)
+        self.cause = wp.zeros(n, dtype=int, device=dev)
+        self.ref_time = wp.zeros(n, dtype=float, device=dev)
+        self.episode_length = wp.zeros(n, dtype=int, device=dev)
+        self.step_counter = wp.zeros(1, dtype=int, device=dev)
+        self.all_envs = wp.ones(n, dtype=int, device=dev)
+        self._weights = wp.array(np.asarray(reward_cfg.weights, dtype=np.float32), dtype=float, device=dev)
+        self._scales = wp.array(np.asarray(reward_cfg.scales, dtype=np.float32), dtype=float, device=dev)
+        self._end_effectors = wp.array([skeleton.body_index(b) for b in skeleton.END_EFFECTORS], dtype=int,
+                                       device=dev)
+        self._is_foot = wp.array([int(b in skeleton.FOOT_BODIES) for b in skeleton.BODY_NAMES], dtype=int,
+                                 device=dev)
+        self._head = skeleton.body_index("head")
+        self._set_body_arrays(bodies)
+
+        self.ref_now = ReferenceState.allocate(n, dev)
+        self.ref_next = ReferenceState.allocate(n, dev)
+        self._next_time = wp.zeros(n, dtype=float, device=dev)
+
+        # Zero-copy torch views.
+        self.obs_t = wp.to_torch(self.obs)
+        self.final_obs_t = wp.to_torch(self.final_obs)
+        self.actions_t = wp.to_torch(self.actions)
+        self.rewards_t = wp.to_torch(self.rewards)
+        self.terms_t = wp.to_torch(self.reward_terms)
+        self.done_t = wp.to_torch(self.done)
+        self.time_out_t = wp.to_torch(self.time_out)
+        self.cause_t = wp.to_torch(self.cause)
+        self.episode_length_t = wp.to_torch(self.episode_length)
+        self._graph = None
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup_actions(self, types, control_cfg):
+        action_body, action_component = [], []
+        for b, jtype in enumerate(types):
+            if jtype == skeleton.JOINT_SPHERICAL:
+                action_body += [b, b, b]
+                action_component += [0, 1, 2]
+            elif jtype == skeleton.JOINT_REVOLUTE:
+                action_body.append(b)
+                action_component.append(0)
+        self.num_actions = len(action_body)
+        self._action_body = wp.array(action_body, dtype=int, device=self.wp_device)
+        self._action_component = wp.array(action_component, dtype=int, device=self.wp_device)
+        self.action_scale = float(control_cfg.action_scale)
+        self.action_clip = float(control_cfg.action_clip)
+
+    def _set_body_arrays(self, bodies: BodyBatch):
+        dev = self.wp_device
+        f32 = np.float32
+        self.bodies = bodies
+        self.reference = ReferenceMotion(self.clip, bodies, device=dev, joint_types=self.sim._types_np)
+        self.theta_np = theta_of(bodies.betas, self.base_betas, self.reward_cfg)
+        self._theta = wp.array(self.theta_np, dtype=float, device=dev)
+        self._subtree_mass = wp.array(bodies.subtree_mass.astype(f32), dtype=float, device=dev)
+        self._body_mass = wp.array(bodies.mass.astype(f32), dtype=float, device=dev)
+        self._body_com = wp.array(bodies.com.astype(f32), dtype=wp.vec3, device=dev)
+        self._shape_state = wp.array(shape_state(bodies, self.shape_mean, self.shape_std), dtype=float, device=dev)
+        self._standing_height = wp.array(bodies.height().astype(f32), dtype=float, device=dev)
+        self._capsule_center = wp.array(bodies.capsule_center.astype(f32), dtype=wp.vec3, device=dev)
+        self._capsule_axis = wp.array(bodies.capsule_axis.astype(f32), dtype=wp.vec3, device=dev)
+        self._capsule_half = wp.array(bodies.capsule_half_length.astype(f32), dtype=float, device=dev)
+        self._capsule_radius = wp.array(bodies.capsule_radius.astype(f32), dtype=float, device=dev)
+        self.clip_duration = float(self.reference.duration)
+
+    def set_bodies(self, bodies: BodyBatch):
+        """Replace every env's body in place (no world rebuild); episodes restart. Host-side call, made
+        between rollouts (e.g. per-iteration body resampling)."""
+        if bodies.count != self.num_envs:
+            raise ValueError(f"set_bodies: {bodies.count} bodies for {self.num_envs} envs")
+        self.sim.set_bodies(bodies, base_subtree_mass=self.base_subtree_mass)
+        self._set_body_arrays(bodies)
+        self._graph = None
+        self.reset()
+
+    # ------------------------------------------------------------------ launches
+
+    def _launch_observation(self, out):
+        wp.launch(
+            ki.observation_kernel,
+            dim=self.num_envs,
+            inputs=[self._shape_state, self.clip_duration, self.sim.body_pos, self.sim.body_quat,
+                    self.sim.body_lin_vel, self.sim.body_ang_vel, self.sim.local_q, self.sim.local_ang_vel,
+                    self.ref_next.body_pos, self.ref_next.body_quat, self.ref_next.joint_q, self.ref_time],
+            outputs=[out],
+            device=self.wp_device,
+        )
+
+    def _evaluate_next(self):
+        """Reference at the next frame (clip time + dt) into ``ref_next``."""
+        wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[self.frame_dt, self.ref_time],
+                  outputs=[self._next_time], device=self.wp_device)
+        self.reference.evaluate(self._next_time, self.ref_next)
+
+    def _launch_reset(self, mask):
+        """Reset masked envs at a new phase: reference state initialization, masked, on device."""
+        wp.launch(ki.reset_phase_kernel, dim=self.num_envs,
+                  inputs=[int(self.cfg.seed), self.clip_duration, int(self.cfg.random_start), mask,
+                          self.step_counter],
+                  outputs=[self.ref_time, self.episode_length], device=self.wp_device)
+        self.reference.evaluate(self.ref_time, self.ref_now)
+        wp.launch(ki.root_from_reference_kernel, dim=self.num_envs,
+                  inputs=[self.ref_now.body_pos, self.ref_now.body_lin_vel],
+                  outputs=[self._root_pos, self._root_vel], device=self.wp_device)
+        self.sim.set_state(mask, self._root_pos, self._root_vel, self.ref_now.joint_q, self.ref_now.joint_ang_vel)
+
+    def _step_launches(self):
+        n = self.num_envs
+        dev = self.wp_device
+        wp.launch(ki.scatter_action_kernel, dim=n,
+                  inputs=[self._action_body, self._action_component, self.action_scale, self.action_clip,
+                          self.actions],
+                  outputs=[self.sim.action], device=dev)
+        # PD targets: the reference at the frame being stepped to.
+        self._evaluate_next()
+        wp.launch(ki.reference_targets_kernel, dim=(n, skeleton.BODY_COUNT),
+                  inputs=[self.sim.joint_type, self.sim.joint_axis, self.ref_next.joint_q],
+                  outputs=[self.sim.ref_joint_q, self.sim.ref_joint_angle], device=dev)
+        self.sim._substeps()
+        wp.launch(ki.advance_time_kernel, dim=n, inputs=[self.frame_dt, self.ref_time],
+                  outputs=[self.ref_time, self.episode_length], device=dev)
+        self.sim.read_state()
+        ref = self.ref_next  # evaluated at the new time
+        wp.launch(ki.reward_kernel, dim=n,
+                  inputs=[self._weights, self._scales, float(self.reward_cfg.energy_k), self._theta,
+                          self._subtree_mass, self._body_mass, self._body_com, self._end_effectors,
+                          self.sim.body_pos, self.sim.body_quat, self.sim.body_ang_vel, self.sim.local_ang_vel,
+                          self.sim.torque, ref.body_pos, ref.body_quat, ref.body_ang_vel, ref.joint_ang_vel],
+                  outputs=[self.reward_terms, self.rewards], device=dev)
+        wp.launch(ki.termination_kernel, dim=n,
+                  inputs=[self._standing_height, float(self.cfg.pelvis_fraction), float(self.cfg.head_fraction),
+                          self._head, float(self.cfg.contact_height), self._is_foot, self._capsule_center,
+                          self._capsule_axis, self._capsule_half, self._capsule_radius,
+                          float(self.cfg.tracking_threshold), int(self.cfg.max_episode_length),
+                          float(self.cfg.velocity_bound), int(self.cfg.early_termination),
+                          self.sim.body_pos, self.sim.body_quat, self.sim.body_lin_vel, self.sim.body_ang_vel,
+                          ref.body_pos, self.episode_length],
+                  outputs=[self.done, self.time_out, self.cause], device=dev)
+        # The state reached, observed before any reset (time-out bootstrapping).
+        self._evaluate_next()
+        self._launch_observation(self.final_obs)
+        wp.launch(ki.count_step_kernel, dim=1, inputs=[self.step_counter], device=dev)
+        self._launch_reset(self.done)
+        self.sim.read_state()
+        self._evaluate_next()
+        self._launch_observation(self.obs)
+
+    # ------------------------------------------------------------------ VecEnv
+
+    def _ensure_buffers(self):
+        if not hasattr(self, "_root_pos"):
+            self._root_pos = wp.zeros(self.num_envs, dtype=wp.vec3, device=self.wp_device)
+            self._root_vel = wp.zeros(self.num_envs, dtype=wp.vec3, device=self.wp_device)
+
+    def reset(self) -> torch.Tensor:
+        """Reset every env at a random clip phase; returns the observations (a view)."""
+        self._ensure_buffers()
+        wp.launch(ki.count_step_kernel, dim=1, inputs=[self.step_counter], device=self.wp_device)
+        self._launch_reset(self.all_envs)
+        self.sim.read_state()
+        self._evaluate_next()
+        self._launch_observation(self.obs)
+        return self.obs_t
+
+    def get_observations(self) -> torch.Tensor:
+        return self.obs_t
+
+    def _graph_ok(self) -> bool:
+        return (self.cfg.use_graph and self.sim.cfg.use_graph and self.sim.cfg.substeps % 2 == 0
+                and self.sim.cfg.solver == "mujoco_warp")
+
+    def step(self, actions: torch.Tensor):
+        """One policy frame for every env; returns (obs, rewards, dones, extras) as torch views."""
+        self._ensure_buffers()
+        self.actions_t.copy_(actions.reshape(self.num_envs, self.num_actions))
+        if self._graph_ok():
+            if self._graph is None:
+                with wp.ScopedCapture(device=self.wp_device) as capture:
+                    self._step_launches()
+                self._graph = capture.graph
+            wp.capture_launch(self._graph)
+        else:
+            self._step_launches()
+        dones = self.done_t.bool()
+        log = {f"reward/{name}": self.terms_t[:, i].mean() for i, name in enumerate(REWARD_TERMS)}
+        for code, name in enumerate(TERMINATION_CAUSES, start=1):
+            log[f"termination/{name}"] = (self.cause_t == code).float().mean()
+        extras = {"time_outs": self.time_out_t.bool(), "final_obs": self.final_obs_t, "log": log}
+        return self.obs_t, self.rewards_t, dones, extras
+
+    # ------------------------------------------------------------------ checkpoint state
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly: engine coordinates, clip times, episode lengths."""
+        return {
+            "joint_q": self.sim.state.joint_q.numpy().copy(),
+            "joint_qd": self.sim.state.joint_qd.numpy().copy(),
+            "ref_time": self.ref_time.numpy().copy(),
+            "episode_length": self.episode_length.numpy().copy(),
+            "step_counter": self.step_counter.numpy().copy(),
+        }
+
+    def load_state_dict(self, state: dict):
+        if state["ref_time"].shape[0] != self.num_envs:
+            raise ValueError(f"env state for {state['ref_time'].shape[0]} envs, this env has {self.num_envs}")
+        self.sim.state.joint_q.assign(state["joint_q"])
+        self.sim.state.joint_qd.assign(state["joint_qd"])
+        self.ref_time.assign(state["ref_time"])
+        self.episode_length.assign(state["episode_length"])
+        self.step_counter.assign(state["step_counter"])
+        self.sim._newton.eval_fk(self.sim.model, self.sim.state.joint_q, self.sim.state.joint_qd, self.sim.state)
+        self.sim.read_state()
+        self._evaluate_next()
+        self._launch_observation(self.obs)
+
