@@ -1,0 +1,125 @@
+"""PD torque kernel: against its NumPy twin, and one PD hinge in Newton against the closed-form
+second-order response."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from shapeverse_warp.body.skeleton import BODY_COUNT, JOINT_FREE, JOINT_REVOLUTE, JOINT_SPHERICAL, joint_types
+from shapeverse_warp.kernels import pd as kpd
+from shapeverse_warp.kernels.reference import pd as rpd
+
+
+def _layout(types):
+    widths_q = np.where(types == JOINT_FREE, 7, np.where(types == JOINT_REVOLUTE, 1, 4))
+    widths_d = np.where(types == JOINT_FREE, 6, np.where(types == JOINT_REVOLUTE, 1, 3))
+    coord_start = np.concatenate([[0], np.cumsum(widths_q)[:-1]]).astype(np.int32)
+    dof_start = np.concatenate([[0], np.cumsum(widths_d)[:-1]]).astype(np.int32)
+    return coord_start, dof_start, int(widths_q.sum()), int(widths_d.sum())
+
+
+def _unit_quats(rng, shape):
+    q = rng.normal(size=(*shape, 4))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("damping_in_solver", [0, 1])
+def test_pd_kernel_matches_twin(device, rng, damping_in_solver):
+    types = joint_types()
+    cs, ds, cc, dc = _layout(types)
+    world_count = 3
+    joint_q = rng.normal(size=world_count * cc)
+    for w in range(world_count):
+        for b in range(BODY_COUNT):
+            if types[b] in (JOINT_SPHERICAL, JOINT_FREE):
+                start = w * cc + cs[b] + (3 if types[b] == JOINT_FREE else 0)
+                joint_q[start:start + 4] = _unit_quats(rng, ())
+    joint_qd = rng.normal(scale=3.0, size=world_count * dc)
+    ref_q = _unit_quats(rng, (world_count, BODY_COUNT))
+    ref_angle = rng.uniform(-1.5, 1.5, size=(world_count, BODY_COUNT))
+    action = rng.uniform(-0.5, 0.5, size=(world_count, BODY_COUNT, 3))
+    kp = rng.uniform(100.0, 1000.0, size=(world_count, BODY_COUNT))
+    kd = rng.uniform(10.0, 100.0, size=(1, BODY_COUNT))  # one row shared by every world
+    limit = rng.uniform(50.0, 800.0, size=(world_count, BODY_COUNT))  # some torques clip, some do not
+    joint_f = wp.array(np.full(world_count * dc, np.nan, np.float32), dtype=float)
+    torque = wp.array(np.full((world_count, BODY_COUNT, 3), np.nan, np.float32), dtype=wp.vec3)
+    f32 = np.float32
+    wp.launch(kpd.pd_torque_kernel, dim=(world_count, BODY_COUNT), inputs=[
+        wp.array(types, dtype=int), wp.array(cs, dtype=int), wp.array(ds, dtype=int), cc, dc,
+        wp.array(kp.astype(f32), dtype=float), wp.array(kd.astype(f32), dtype=float),
+        wp.array(limit.astype(f32), dtype=float), damping_in_solver,
+        wp.array(joint_q.astype(f32), dtype=float), wp.array(joint_qd.astype(f32), dtype=float),
+        wp.array(ref_q.astype(f32), dtype=wp.quat), wp.array(ref_angle.astype(f32), dtype=float),
+        wp.array(action.astype(f32), dtype=wp.vec3),
+    ], outputs=[joint_f, torque])
+    want_f, want_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
+                                     ref_q, ref_angle, action)
+    got_f, got_tau = joint_f.numpy(), torque.numpy()
+    assert np.isfinite(got_f).all() and np.isfinite(got_tau).all()
+    np.testing.assert_allclose(got_f, want_f, rtol=1e-4, atol=2e-3)
+    np.testing.assert_allclose(got_tau, want_tau, rtol=1e-4, atol=2e-3)
+    # Some springs clip at their limit: without limits the twin's answer differs.
+    free_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, np.full_like(limit, 1e9), damping_in_solver, joint_q,
+                              joint_qd, ref_q, ref_angle, action)
+    assert not np.allclose(free_f, want_f)
+
+
+def _step_response(t, theta_target, omega_n, zeta):
+    """Closed-form response of I θ'' + kd θ' + kp θ = kp θ* from rest at 0 (underdamped)."""
+    omega_d = omega_n * np.sqrt(1.0 - zeta**2)
+    decay = np.exp(-zeta * omega_n * t)
+    return theta_target * (1.0 - decay * (np.cos(omega_d * t) + zeta / np.sqrt(1.0 - zeta**2) * np.sin(omega_d * t)))
+
+
+@pytest.mark.parametrize("damping_in_solver", [0, 1])
+def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
+    import newton
+
+    inertia_zz, armature = 0.05, 0.02  # [kg m^2]; MuJoCo adds armature to the joint's inertia
+    inertia = inertia_zz + armature
+    kp, zeta = 7.0, 0.3
+    kd = 2.0 * zeta * np.sqrt(kp * inertia)  # 0.42 N m s/rad
+    omega_n = np.sqrt(kp / inertia)  # 10 rad/s
+    theta_target, dt, duration = 0.5, 1.0e-3, 2.0
+
+    builder = newton.ModelBuilder()
+    link = builder.add_link(mass=1.0, com=wp.vec3(0.0), inertia=wp.mat33(0.08, 0, 0, 0, 0.08, 0, 0, 0, inertia_zz),
+                            lock_inertia=True)
+    joint = builder.add_joint_revolute(-1, link, axis=wp.vec3(0.0, 0.0, 1.0), limit_lower=-10.0, limit_upper=10.0,
+                                       armature=armature)
+    builder.add_articulation([joint])
+    model = builder.finalize(device=device)
+    model.set_gravity((0.0, 0.0, 0.0))
+    model.joint_damping.assign(np.array([kd if damping_in_solver else 0.0], np.float32))
+    solver = newton.solvers.SolverMuJoCo(model, integrator="implicitfast")
+    state, state_next, control = model.state(), model.state(), model.control()
+
+    one = {"dtype": float}
+    inputs = [wp.array([JOINT_REVOLUTE], dtype=int), wp.array([0], dtype=int), wp.array([0], dtype=int), 1, 1,
+              wp.array([[kp]], **one), wp.array([[kd]], **one), wp.array([[1.0e3]], **one), damping_in_solver]
+    ref_q = wp.array(np.array([[[0.0, 0.0, 0.0, 1.0]]], np.float32), dtype=wp.quat)
+    ref_angle = wp.array([[theta_target - 0.1]], **one)
+    action = wp.array(np.array([[[0.1, 0.0, 0.0]]], np.float32), dtype=wp.vec3)  # target = reference + action
+    torque = wp.zeros((1, 1), dtype=wp.vec3)
+    steps = int(round(duration / dt))
+    angle = np.zeros(steps + 1)
+    for k in range(steps):
+        wp.launch(kpd.pd_torque_kernel, dim=(1, 1),
+                  inputs=[*inputs, state.joint_q, state.joint_qd, ref_q, ref_angle, action],
+                  outputs=[control.joint_f, torque])
+        solver.step(state, state_next, control, None, dt)
+        state, state_next = state_next, state
+        angle[k + 1] = state.joint_q.numpy()[0]
+    t = np.arange(steps + 1) * dt
+    expected = _step_response(t, theta_target, omega_n, zeta)
+    # Whole trajectory: within 2 % of the step (zero-order-hold torque and Euler integration cost O(ωn dt)).
+    np.testing.assert_allclose(angle, expected, atol=0.02 * theta_target)
+    # Overshoot and 2 % settling time as the gains predict.
+    overshoot = angle.max() / theta_target - 1.0
+    predicted_overshoot = np.exp(-zeta * np.pi / np.sqrt(1.0 - zeta**2))  # 0.372
+    assert overshoot == pytest.approx(predicted_overshoot, abs=0.03)
+    assert t[np.argmax(angle)] == pytest.approx(np.pi / (omega_n * np.sqrt(1 - zeta**2)), abs=0.01)
+    outside = np.flatnonzero(np.abs(angle - theta_target) > 0.02 * theta_target)
+    settle = t[outside[-1] + 1] if len(outside) else 0.0
+    settle_expected = t[np.flatnonzero(np.abs(expected - theta_target) > 0.02 * theta_target)[-1] + 1]
+    assert settle == pytest.approx(settle_expected, rel=0.15)
