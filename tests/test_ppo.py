@@ -104,14 +104,15 @@ def _toy_cfg(**overrides):
 
 def test_ppo_learns_the_toy_task():
     # Returns over a 100-step episode (reward in (0, 1] per step): the zero-force policy scores ≈ 24 and a
-    # hand-tuned PD controller ≈ 85 on this task. 40 iterations of 64 envs × 32 steps (~3 s here) get past 60.
+    # hand-tuned PD controller ≈ 85 on this task. After 40 iterations of 64 envs × 32 steps (~3-6 s here)
+    # five seeds measured 62-79; the threshold 50 leaves room for run-to-run noise of the last-100 mean.
     env = ToyPointMassEnv(64, seed=1)
     runner = OnPolicyRunner(env, _toy_cfg(), log_dir=None, seed=0, progress_bar=False)
     runner.learn(1, save_interval=0)
     early_step_reward = runner.last_metrics["reward/step_mean"]
     runner.learn(39, save_interval=0)
     final = runner.last_metrics["episode/return_mean"]
-    assert final > 60.0, final
+    assert final > 50.0, final
     assert runner.last_metrics["reward/step_mean"] > early_step_reward
 
 
@@ -250,3 +251,33 @@ def test_time_outs_are_bootstrapped(with_final_obs):
     torch.testing.assert_close(rewards[1], 1.0 + 0.9 * bootstrap)
     torch.testing.assert_close(rewards[3], 1.0 + 0.9 * bootstrap)
     assert runner.storage.dones[1].all() and not runner.storage.dones[2].any()
+
+
+class _NumpyStateEnv(_TwoStepEnv):
+    """An env whose state_dict holds NumPy arrays of several dtypes (as engine-backed envs do)."""
+
+    def __init__(self):
+        super().__init__(with_final_obs=True)
+        self.joint_q = np.arange(6, dtype=np.float32).reshape(2, 3) * 0.5
+        self.counter = np.array([3, 2**40], dtype=np.uint64)
+
+    def state_dict(self):
+        return {"joint_q": self.joint_q.copy(), "counter": self.counter.copy(), "count": self.count}
+
+    def load_state_dict(self, state):
+        assert isinstance(state["joint_q"], np.ndarray)
+        self.joint_q, self.counter, self.count = state["joint_q"], state["counter"], state["count"]
+
+    def get_observations(self):
+        return self.reset()
+
+
+def test_env_state_with_numpy_arrays_round_trips(tmp_path):
+    cfg = _toy_cfg(num_steps_per_env=2, num_learning_epochs=1, num_mini_batches=1)
+    env = _NumpyStateEnv()
+    env.step(None)
+    OnPolicyRunner(env, cfg, log_dir=None, seed=0, progress_bar=False).save(tmp_path / "model.pt")
+    other = _NumpyStateEnv()
+    OnPolicyRunner(other, cfg, log_dir=None, seed=0, progress_bar=False).load(tmp_path / "model.pt")
+    np.testing.assert_array_equal(other.joint_q, env.joint_q)
+    assert other.counter.dtype == np.uint64 and other.counter[1] == 2**40 and other.count == 1

@@ -98,6 +98,34 @@ def _read_checkpoint(path: Path, device: torch.device | str) -> dict:
     return data
 
 
+def _to_storable(value):
+    """Env state made loadable with ``torch.load(weights_only=True)``: NumPy arrays become tagged byte
+    tensors (any dtype, any shape); dicts, lists and tuples are converted recursively."""
+    if isinstance(value, np.ndarray):
+        array = np.ascontiguousarray(value)
+        return {"__ndarray__": torch.from_numpy(array.reshape(-1).view(np.uint8).copy()),
+                "dtype": array.dtype.str, "shape": list(array.shape)}
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {key: _to_storable(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_to_storable(item) for item in value)
+    return value
+
+
+def _from_storable(value):
+    """Inverse of ``_to_storable``."""
+    if isinstance(value, dict):
+        if "__ndarray__" in value:
+            raw = value["__ndarray__"].cpu().numpy()
+            return raw.view(np.dtype(value["dtype"])).reshape(value["shape"]).copy()
+        return {key: _from_storable(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_from_storable(item) for item in value)
+    return value
+
+
 # ----------------------------------------------------------------------------------------- RNG states
 def _rng_state(device: torch.device) -> dict:
     np_state = np.random.get_state()
@@ -414,7 +442,7 @@ class OnPolicyRunner:
     def _rank_state(self) -> dict:
         env_state = None
         if hasattr(self.env, "state_dict"):
-            env_state = self.env.state_dict()
+            env_state = _to_storable(self.env.state_dict())
         return {"rng": _rng_state(self.device), "env": env_state,
                 "episode_return": self._episode_return.cpu().clone(),
                 "episode_length": self._episode_length.cpu().clone()}
@@ -497,7 +525,7 @@ class OnPolicyRunner:
             _set_rng_state(state["rng"], self.device)
             if state.get("env") is not None and hasattr(self.env, "load_state_dict"):
                 try:
-                    self.env.load_state_dict(state["env"])
+                    self.env.load_state_dict(_from_storable(state["env"]))
                     self._obs = (self.env.get_observations() if hasattr(self.env, "get_observations")
                                  else None)
                 except (ValueError, KeyError, RuntimeError) as exc:
