@@ -98,7 +98,8 @@ class _RestrictedUnpickler(pickle.Unpickler):
         if module.split(".")[0] == "numpy" and name in self._NUMPY:
             return super().find_class(module, name)
         if (module, name) in {("copy_reg", "_reconstructor"), ("copyreg", "_reconstructor"),
-                              ("__builtin__", "object"), ("builtins", "object")}:
+                              ("__builtin__", "object"), ("builtins", "object"),
+                              ("_codecs", "encode")}:
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
 
