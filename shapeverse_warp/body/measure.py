@@ -80,8 +80,8 @@ def betas_from_measurements(height_m, mass_kg=None, bmi=None, gender="neutral",
     final = _height_mass(space, beta[None], g)[0]
     what = f"height {height:g} m, mass {mass:.1f} kg (BMI {mass / height**2:.1f}), gender {gender}"
     if np.any(np.abs(beta) > BETA_LIMIT + 1e-6):
-        raise BodyError(f"height/mass: {what} is outside the shape space (needs β ≈ {np.round(beta, 2).tolist()}, "
-                        f"supported |β| ≤ {BETA_LIMIT:g})")
+        raise BodyError(f"height/mass: {what} is outside the shape space (it would need |β| > {BETA_LIMIT:g}, "
+                        f"β ≈ {np.round(beta, 2).tolist()})")
     if abs(final[0] - height) > 1e-3 or abs(final[1] - mass) > 0.05:
         raise BodyError(f"height/mass: {what} is unreachable (closest: {final[0]:.3f} m, {final[1]:.1f} kg)")
     return beta
