@@ -183,6 +183,15 @@ class ImitationEnv:
         self.ref_now = ReferenceState.allocate(n, dev)
         self.ref_next = ReferenceState.allocate(n, dev)
         self._next_time = wp.zeros(n, dtype=float, device=dev)
+        sim = self.sim
+        self._final_copies = []
+        for name, src in (("final_body_pos", sim.body_pos), ("final_body_quat", sim.body_quat),
+                          ("final_local_q", sim.local_q), ("final_local_ang_vel", sim.local_ang_vel),
+                          ("final_ref_body_pos", self.ref_next.body_pos),
+                          ("final_ref_body_quat", self.ref_next.body_quat)):
+            dst = wp.zeros_like(src)
+            setattr(self, name, dst)
+            self._final_copies.append((dst, src))
 
         # Zero-copy torch views.
         self.obs_t = wp.to_torch(self.obs)
@@ -304,6 +313,9 @@ class ImitationEnv:
                           self.sim.body_pos, self.sim.body_quat, self.sim.body_lin_vel, self.sim.body_ang_vel,
                           ref.body_pos, self.episode_length],
                   outputs=[self.done, self.time_out, self.cause], device=dev)
+        # The state reached and its reference, kept before any reset (evaluation records them).
+        for dst, src in self._final_copies:
+            wp.copy(dst, src)
         # The state reached, observed before any reset (time-out bootstrapping).
         self._evaluate_next()
         self._launch_observation(self.final_obs)
