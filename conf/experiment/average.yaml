@@ -1,0 +1,4 @@
+# @package _global_
+# The base body only.
+body:
+  bodies: [base]
