@@ -98,7 +98,7 @@ def observation_kernel(
     root_p = body_pos[env, 0]
     root_q = body_quat[env, 0]
     h_inv = heading_quat_inv(root_q)
-    o = 0
+    o = wp.int32(0)
     obs_out[env, o] = root_p[2]
     o += 1
     o = write_tan_norm(obs_out, env, o, h_inv * root_q)
@@ -168,12 +168,12 @@ def reward_kernel(
     env = wp.tid()
     body_count = body_pos.shape[1]
     mass_row = env % body_mass.shape[0]
-    pose_err = 0.0
-    vel_err = 0.0
-    energy = 0.0
+    pose_err = wp.float32(0.0)
+    vel_err = wp.float32(0.0)
+    energy = wp.float32(0.0)
     com = wp.vec3(0.0, 0.0, 0.0)
     ref_com = wp.vec3(0.0, 0.0, 0.0)
-    total_mass = 0.0
+    total_mass = wp.float32(0.0)
     for b in range(body_count):
         angle = wp.length(quat_to_rotvec(quat_conj(ref_body_quat[env, b]) * body_quat[env, b]))
         pose_err += angle * angle
@@ -189,7 +189,7 @@ def reward_kernel(
         com += m * (body_pos[env, b] + wp.quat_rotate(body_quat[env, b], c_local))
         ref_com += m * (ref_body_pos[env, b] + wp.quat_rotate(ref_body_quat[env, b], c_local))
         total_mass += m
-    ee_err = 0.0
+    ee_err = wp.float32(0.0)
     for e in range(end_effectors.shape[0]):
         d = ref_body_pos[env, end_effectors[e]] - body_pos[env, end_effectors[e]]
         ee_err += wp.dot(d, d)
@@ -257,10 +257,11 @@ def termination_kernel(
     env = wp.tid()
     body_count = body_pos.shape[1]
     row = env % capsule_radius.shape[0]
-    cause = CAUSE_NONE
-    err_sum = 0.0
-    contact = 0
-    invalid = 0
+    cause = wp.int32(CAUSE_NONE)
+    # Dynamic (loop-mutated) variables must be declared with a typed constructor in Warp.
+    err_sum = wp.float32(0.0)
+    contact = wp.int32(0)
+    invalid = wp.int32(0)
     for b in range(body_count):
         p = body_pos[env, b]
         v = body_lin_vel[env, b]
@@ -284,11 +285,11 @@ def termination_kernel(
             cause = CAUSE_CONTACT
         elif err_sum / float(body_count) > tracking_threshold:
             cause = CAUSE_TRACKING
-    time_out = 0
+    time_out = wp.int32(0)
     if cause == CAUSE_NONE and episode_length[env] >= max_episode_length:
         cause = CAUSE_TIME_OUT
         time_out = 1
-    done = 0
+    done = wp.int32(0)
     if cause != CAUSE_NONE:
         done = 1
     done_out[env] = done
