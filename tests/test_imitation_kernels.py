@@ -1,0 +1,403 @@
+"""Imitation kernels: each against its NumPy twin on fresh random inputs (outputs poisoned with NaN before
+launch), the reward terms against hand-computed numbers, and every termination cause from a constructed
+state."""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from shapeverse_warp.body import skeleton
+from shapeverse_warp.body.select import resolve_bodies
+from shapeverse_warp.env.imitation_env import RewardConfig, theta_of
+from shapeverse_warp.kernels import imitation as ki
+from shapeverse_warp.kernels.reference import imitation as ri
+from shapeverse_warp.kernels.reference.math import quat_from_axis_angle, quat_from_rotvec, quat_mul
+
+B = skeleton.BODY_COUNT
+f32 = np.float32
+
+
+def _unit_quats(rng, shape):
+    q = rng.normal(size=(*shape, 4))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _near(rng, q, scale):
+    """Unit quaternions a random rotation of about ``scale`` rad away from ``q``."""
+    return quat_mul(quat_from_rotvec(rng.normal(scale=scale, size=q.shape[:-1] + (3,))), q)
+
+
+def _v3(x):
+    return wp.array(np.asarray(x, dtype=f32), dtype=wp.vec3)
+
+
+def _q(x):
+    return wp.array(np.asarray(x, dtype=f32), dtype=wp.quat)
+
+
+def _f(x):
+    return wp.array(np.asarray(x, dtype=f32), dtype=float)
+
+
+def _i(x):
+    return wp.array(np.asarray(x, dtype=np.int32), dtype=int)
+
+
+def _poison(shape, dtype=float):
+    if dtype is int:
+        return wp.array(np.full(shape, -7, np.int32), dtype=int)
+    width = {wp.vec3: 3, wp.quat: 4}.get(dtype)
+    full = shape if width is None else (*np.atleast_1d(shape), width)
+    return wp.array(np.full(full, np.nan, f32), dtype=dtype)
+
+
+def _random_state(rng, env_count):
+    """A random simulated state and a reference near it (so every reward term is far from 0 and 1)."""
+    ref_quat = _unit_quats(rng, (env_count, B))
+    ref_pos = rng.normal(scale=0.5, size=(env_count, B, 3)) + [0.0, 0.0, 1.0]
+    ref_ang_vel = rng.normal(scale=2.0, size=(env_count, B, 3))
+    ref_local_ang_vel = rng.normal(scale=2.0, size=(env_count, B, 3))
+    shift = rng.normal(scale=0.06, size=(env_count, 1, 3))  # moves the COM as well as every body
+    return dict(
+        body_pos=ref_pos + shift + rng.normal(scale=0.02, size=ref_pos.shape),
+        body_quat=_near(rng, ref_quat, 0.08),
+        body_lin_vel=rng.normal(scale=2.0, size=(env_count, B, 3)),
+        body_ang_vel=ref_ang_vel + rng.normal(scale=0.25, size=ref_ang_vel.shape),
+        local_q=_unit_quats(rng, (env_count, B)),
+        local_ang_vel=ref_local_ang_vel + rng.normal(scale=0.25, size=ref_ang_vel.shape),
+        ref_body_pos=ref_pos,
+        ref_body_quat=ref_quat,
+        ref_body_ang_vel=ref_ang_vel,
+        ref_local_q=_unit_quats(rng, (env_count, B)),
+        ref_local_ang_vel=ref_local_ang_vel,
+        torque=rng.normal(scale=40.0, size=(env_count, B, 3)),
+    )
+
+
+def test_observation_kernel_matches_twin(device, rng):
+    env_count, shape_size = 5, 2 * B
+    s = _random_state(rng, env_count)
+    shape_state = rng.normal(size=(env_count, shape_size))
+    ref_time = rng.uniform(0.0, 4.0, size=env_count)
+    duration = 1.2667
+    size = ki.observation_size(B, shape_size)
+    assert size == ri.observation_size(B, shape_size) == 510
+    obs = _poison((env_count, size))
+    wp.launch(ki.observation_kernel, dim=env_count, inputs=[
+        _f(shape_state), duration, _v3(s["body_pos"]), _q(s["body_quat"]), _v3(s["body_lin_vel"]),
+        _v3(s["body_ang_vel"]), _q(s["local_q"]), _v3(s["local_ang_vel"]), _v3(s["ref_body_pos"]),
+        _q(s["ref_body_quat"]), _q(s["ref_local_q"]), _f(ref_time)], outputs=[obs])
+    want = ri.observation(shape_state, duration, s["body_pos"], s["body_quat"], s["body_lin_vel"], s["body_ang_vel"],
+                          s["local_q"], s["local_ang_vel"], s["ref_body_pos"], s["ref_body_quat"], s["ref_local_q"],
+                          ref_time)
+    got = obs.numpy()
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=2e-5)
+
+
+def test_observation_heading_frame_is_yaw_invariant(device, rng):
+    """Rotating the whole scene (state and reference) about +Z leaves the observation unchanged."""
+    env_count = 2
+    s = _random_state(rng, env_count)
+    shape_state = rng.normal(size=(1, 2 * B))  # one row shared by every env
+    yaw = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), 1.1)
+    from shapeverse_warp.kernels.reference.math import quat_rotate
+    turned = dict(s)
+    for key in ("body_pos", "body_lin_vel", "body_ang_vel", "ref_body_pos"):
+        turned[key] = quat_rotate(yaw, s[key])
+    for key in ("body_quat", "ref_body_quat"):
+        turned[key] = quat_mul(yaw, s[key])
+    # Local rotations are frame-free except the root entries (body 0 holds world rotations).
+    out = []
+    for state in (s, turned):
+        obs = _poison((env_count, ki.observation_size(B, 2 * B)))
+        wp.launch(ki.observation_kernel, dim=env_count, inputs=[
+            _f(shape_state), 1.0, _v3(state["body_pos"]), _q(state["body_quat"]), _v3(state["body_lin_vel"]),
+            _v3(state["body_ang_vel"]), _q(state["local_q"]), _v3(state["local_ang_vel"]),
+            _v3(state["ref_body_pos"]), _q(state["ref_body_quat"]), _q(state["ref_local_q"]),
+            _f([0.3, 0.7])], outputs=[obs])
+        out.append(obs.numpy())
+    np.testing.assert_allclose(out[0], out[1], atol=3e-5)
+
+
+def _reward_inputs(rng, env_count):
+    s = _random_state(rng, env_count)
+    mass = rng.uniform(1.0, 12.0, size=(env_count, B))
+    return s, dict(
+        weights=np.array([0.65, 0.1, 0.15, 0.1]),
+        scales=np.array([2.0, 0.1, 40.0, 10.0]),
+        energy_k=1.0e-8,
+        theta=rng.uniform(0.0, 0.5, size=env_count),
+        subtree_mass=mass * rng.uniform(1.0, 5.0, size=(env_count, B)),
+        body_mass=mass,
+        body_com=rng.normal(scale=0.1, size=(env_count, B, 3)),
+        end_effectors=np.array([skeleton.body_index(n) for n in skeleton.END_EFFECTORS]),
+    )
+
+
+def test_reward_kernel_matches_twin(device, rng):
+    env_count = 6
+    s, m = _reward_inputs(rng, env_count)
+    terms = _poison((env_count, ri.REWARD_TERM_COUNT))
+    reward = _poison(env_count)
+    wp.launch(ki.reward_kernel, dim=env_count, inputs=[
+        _f(m["weights"]), _f(m["scales"]), m["energy_k"], _f(m["theta"]), _f(m["subtree_mass"]), _f(m["body_mass"]),
+        _v3(m["body_com"]), _i(m["end_effectors"]), _v3(s["body_pos"]), _q(s["body_quat"]), _v3(s["body_ang_vel"]),
+        _v3(s["local_ang_vel"]), _v3(s["torque"]), _v3(s["ref_body_pos"]), _q(s["ref_body_quat"]),
+        _v3(s["ref_body_ang_vel"]), _v3(s["ref_local_ang_vel"])], outputs=[terms, reward])
+    want_terms, want_reward = ri.reward(**m, **{k: s[k] for k in (
+        "body_pos", "body_quat", "body_ang_vel", "local_ang_vel", "torque", "ref_body_pos", "ref_body_quat",
+        "ref_body_ang_vel", "ref_local_ang_vel")})
+    got = terms.numpy()
+    assert np.isfinite(got).all()
+    # The inputs put every exponential term well inside (0, 1): the comparison is not between saturated values.
+    assert (want_terms[:, :6] > 1e-3).all() and (want_terms[:, :6] < 0.999).all()
+    np.testing.assert_allclose(got, want_terms, rtol=2e-4, atol=1e-6)
+    np.testing.assert_allclose(reward.numpy(), want_reward, rtol=2e-4, atol=1e-6)
+
+
+def test_reward_terms_hand_computed(device):
+    """Three bodies (root 0, body 1 child of 0, body 2 an end effector), one env. Every number below is
+    worked out by hand from the definitions in docs/REWARD.md.
+
+    Pose: the reference turns body 1 by 0.5 rad about +x, everything else identical:
+        Σ angle² = 0.25 -> r_p = exp(-2 · 0.25) = exp(-0.5) = 0.6065307.
+    Velocity: root world ω̂ − ω = (1, 0, 0), body 1 local ω̂ − ω = (0, 3, 0), body 2 equal:
+        Σ‖Δω‖² = 1 + 9 = 10 -> r_v = exp(-0.1 · 10) = exp(-1) = 0.3678794.
+    End effector (body 2): p̂ − p = (0.1, 0, 0): ‖·‖² = 0.01 -> r_e = exp(-40 · 0.01) = exp(-0.4) = 0.6703200.
+    COM: masses 10, 5, 5 (total 20); body COMs at the frame origin except body 1's at (0, 0, -0.2) in its
+        frame. Reference differences: root frame +0.05 y (mass 10) -> 0.025 y; body 2 +0.1 x (mass 5) ->
+        0.025 x; body 1's COM turned 0.5 rad about x: (0, 0.2 sin 0.5, 0.2 - 0.2 cos 0.5) =
+        (0, 0.0958851, 0.0244835), mass 5 -> (0, 0.0239713, 0.0061209).
+        ĉ − c = (0.025, 0.0489713, 0.0061209), ‖·‖² = 0.000625 + 0.0023982 + 0.0000375 = 0.0030607
+        -> r_c = exp(-10 · 0.0030607) = 0.9698567.
+    R_i = 0.65 · 0.6065307 + 0.1 · 0.3678794 + 0.15 · 0.6703200 + 0.1 · 0.9698567
+        = 0.3942450 + 0.0367879 + 0.1005480 + 0.0969857 = 0.6285666.
+    Energy: m_J = (20, 10, 5); τ_1 = (10, 0, 0), τ_2 = (0, 4, 0) [N m]; the root's (999, 1, 1) is not a
+        joint torque and is ignored: Σ‖m_J τ_J‖² = 100² + 20² = 10400; with k = ln 2 / 10400,
+        R_e = exp(-ln 2) = 0.5.
+    θ = 0.3: R = 0.7 · 0.6285666 + 0.3 · 0.5 = 0.4399966 + 0.15 = 0.5899966.
+    """
+    x_half = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), 0.5)
+    ident = np.array([0.0, 0.0, 0.0, 1.0])
+    body_pos = np.array([[[0.0, 0.0, 1.0], [0.0, 0.1, 0.5], [0.3, 0.1, 0.1]]])
+    ref_pos = body_pos + np.array([[[0.0, 0.05, 0.0], [0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]])
+    body_quat = np.tile(ident, (1, 3, 1))
+    ref_quat = np.stack([[ident, x_half, ident]])
+    zeros = np.zeros((1, 3, 3))
+    ref_root_w = np.array([[[1.0, 0.0, 0.0], [7.0, 7.0, 7.0], [7.0, 7.0, 7.0]]])  # only the root entry counts
+    ref_local_w = np.array([[[5.0, 5.0, 5.0], [0.0, 3.0, 0.0], [0.0, 0.0, 0.0]]])  # root entry ignored
+    torque = np.array([[[999.0, 1.0, 1.0], [10.0, 0.0, 0.0], [0.0, 4.0, 0.0]]])
+    com = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, -0.2], [0.0, 0.0, 0.0]]])
+    energy_k = math.log(2.0) / 10400.0
+    terms = _poison((1, 8))
+    reward = _poison(1)
+    wp.launch(ki.reward_kernel, dim=1, inputs=[
+        _f([0.65, 0.1, 0.15, 0.1]), _f([2.0, 0.1, 40.0, 10.0]), energy_k, _f([0.3]), _f([[20.0, 10.0, 5.0]]),
+        _f([[10.0, 5.0, 5.0]]), _v3(com), _i([2]), _v3(body_pos), _q(body_quat), _v3(zeros), _v3(zeros), _v3(torque),
+        _v3(ref_pos), _q(ref_quat), _v3(ref_root_w), _v3(ref_local_w)], outputs=[terms, reward])
+    got = terms.numpy()[0]
+    expect = [0.6065307, 0.3678794, 0.6703200, 0.9698567, 0.6285666, 0.5, 0.3, 0.5899966]
+    np.testing.assert_allclose(got, expect, rtol=2e-5)
+    assert reward.numpy()[0] == pytest.approx(0.5899966, rel=2e-5)
+
+
+def test_theta_mapping():
+    """θ = min(θ_max, scale · ‖β − β_base‖): 0 at the base body, growing with the distance, capped."""
+    cfg = RewardConfig(theta_scale=0.1, theta_max=0.5)
+    base = np.array([0.0, -0.143])
+    betas = np.array([[0.0, -0.143], [1.2, 1.457], [-1.0, -1.239], [30.0, 0.0]])
+    # distances: 0, 2 (1.2-1.6-2), sqrt(1 + 1.096²) = sqrt(2.201216) = 1.483650, ~30
+    # -> θ: 0, 0.2, 0.1483650, capped at 0.5
+    np.testing.assert_allclose(theta_of(betas, base, cfg), [0.0, 0.2, 0.1483650, 0.5], rtol=1e-5)
+
+
+# ------------------------------------------------------------------ termination
+
+
+def _termination_model(bodies):
+    return dict(
+        standing_height=bodies.height(),
+        is_foot=np.array([int(n in skeleton.FOOT_BODIES) for n in skeleton.BODY_NAMES]),
+        capsule_center=bodies.capsule_center, capsule_axis=bodies.capsule_axis,
+        capsule_half_length=bodies.capsule_half_length, capsule_radius=bodies.capsule_radius,
+    )
+
+
+def _launch_termination(model, state, pelvis_fraction=0.3, head_fraction=0.5, contact_height=0.005,
+                        tracking=0.25, max_len=300, velocity_bound=50.0, early=1):
+    env_count = state["body_pos"].shape[0]
+    outs = [_poison(env_count, int) for _ in range(3)]
+    wp.launch(ki.termination_kernel, dim=env_count, inputs=[
+        _f(model["standing_height"]), pelvis_fraction, head_fraction, skeleton.body_index("head"), contact_height,
+        _i(model["is_foot"]), _v3(model["capsule_center"]), _v3(model["capsule_axis"]),
+        _f(model["capsule_half_length"]), _f(model["capsule_radius"]), tracking, max_len, velocity_bound, early,
+        _v3(state["body_pos"]), _q(state["body_quat"]), _v3(state["body_lin_vel"]), _v3(state["body_ang_vel"]),
+        _v3(state["ref_body_pos"]), _i(state["episode_length"])], outputs=outs)
+    want = ri.termination(
+        model["standing_height"], pelvis_fraction, head_fraction, skeleton.body_index("head"), contact_height,
+        model["is_foot"], model["capsule_center"], model["capsule_axis"], model["capsule_half_length"],
+        model["capsule_radius"], tracking, max_len, velocity_bound, early, state["body_pos"], state["body_quat"],
+        state["body_lin_vel"], state["body_ang_vel"], state["ref_body_pos"], state["episode_length"])
+    got = tuple(o.numpy() for o in outs)
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
+    return got
+
+
+def test_termination_kernel_matches_twin(device, rng):
+    """Random near-standing states, perturbed so that every cause occurs somewhere."""
+    bodies = resolve_bodies(["base", "large_2"])
+    env_count = 24
+    rest = bodies.rest_positions()
+    row = np.arange(env_count) % 2
+    pos = rest[row] + rng.normal(scale=0.02, size=(env_count, B, 3))
+    pos[:, :, 2] -= rng.uniform(0.0, 0.7, size=(env_count, 1)) * (rng.uniform(size=(env_count, 1)) < 0.3)
+    quat = _near(rng, np.tile([0.0, 0.0, 0.0, 1.0], (env_count, B, 1)), 0.3)
+    ref = pos + rng.normal(scale=0.3, size=(env_count, 1, 3)) * (rng.uniform(size=(env_count, 1, 1)) < 0.3)
+    lin = rng.normal(scale=1.0, size=(env_count, B, 3))
+    lin[rng.uniform(size=env_count) < 0.15, 3] = [80.0, 0.0, 0.0]
+    ang = rng.normal(scale=2.0, size=(env_count, B, 3))
+    ang[[2, 9], 5, 1] = np.nan
+    model = _termination_model(bodies)
+    state = dict(body_pos=pos, body_quat=quat, body_lin_vel=lin, body_ang_vel=ang, ref_body_pos=ref,
+                 episode_length=rng.integers(280, 320, size=env_count))
+    for early in (1, 0):
+        done, time_out, cause = _launch_termination(model, state, early=early)
+        if early:
+            assert set(cause.tolist()) >= {ri.CAUSE_NONE, ri.CAUSE_FALL, ri.CAUSE_TRACKING, ri.CAUSE_TIME_OUT,
+                                           ri.CAUSE_INVALID}
+        else:
+            assert set(cause.tolist()) <= {ri.CAUSE_NONE, ri.CAUSE_TIME_OUT, ri.CAUSE_INVALID}
+
+
+def test_each_termination_cause_from_a_constructed_state(device):
+    """Base body standing in its rest T-pose; one env per cause."""
+    bodies = resolve_bodies(["base"])
+    rest = bodies.rest_positions()[0]
+    height = float(bodies.height()[0])
+    wrist = skeleton.body_index("left_wrist")
+    cases = {}
+    cases["standing"] = dict(pos=rest.copy())
+    cases["fall"] = dict(pos=rest - [0.0, 0.0, rest[0, 2] - 0.2 * height])  # pelvis at 0.2 h < 0.3 h
+    hand = rest.copy()
+    hand[wrist] = [rest[wrist, 0], rest[wrist, 1], 0.0]  # hand capsule through the ground, 1.4 m drop
+    cases["contact"] = dict(pos=hand)
+    cases["tracking"] = dict(pos=rest.copy(), ref=rest + [0.3, 0.0, 0.0])  # mean error 0.3 m > 0.25 m
+    cases["time_out"] = dict(pos=rest.copy(), length=300)
+    cases["nan"] = dict(pos=rest.copy(), nan=True)
+    cases["fast"] = dict(pos=rest.copy(), speed=60.0)  # 60 m/s > 50 m/s bound
+    cases["fast_spin"] = dict(pos=rest.copy(), spin=250.0)  # 250 rad/s > 4 · 50 rad/s
+    cases["fall_and_time_out"] = dict(pos=cases["fall"]["pos"], length=300)  # a failure, not a time-out
+    names = list(cases)
+    n = len(names)
+    pos = np.stack([cases[k]["pos"] for k in names])
+    ref = np.stack([cases[k].get("ref", cases[k]["pos"]) for k in names])
+    lin = np.full((n, B, 3), 0.1)
+    ang = np.full((n, B, 3), 0.2)
+    lin[names.index("nan"), 7, 2] = np.nan
+    lin[names.index("fast"), 3, 0] = 60.0
+    ang[names.index("fast_spin"), 12, 2] = 250.0
+    length = np.array([cases[k].get("length", 40) for k in names])
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (n, B, 1))
+    state = dict(body_pos=pos, body_quat=quat, body_lin_vel=lin, body_ang_vel=ang, ref_body_pos=ref,
+                 episode_length=length)
+    model = _termination_model(bodies)
+    done, time_out, cause = _launch_termination(model, state)
+    expect = {"standing": 0, "fall": 1, "contact": 2, "tracking": 3, "time_out": 4, "nan": 5, "fast": 5,
+              "fast_spin": 5, "fall_and_time_out": 1}
+    assert dict(zip(names, cause.tolist())) == expect
+    assert dict(zip(names, time_out.tolist())) == {k: int(v == 4) for k, v in expect.items()}
+    assert dict(zip(names, done.tolist())) == {k: int(v != 0) for k, v in expect.items()}
+    # Without early termination only the time limit and invalid states end episodes.
+    _, _, cause = _launch_termination(model, state, early=0)
+    assert dict(zip(names, cause.tolist())) == {k: (v if v in (4, 5) else (4 if k == "fall_and_time_out" else 0))
+                                               for k, v in expect.items()}
+
+
+# ------------------------------------------------------------------ bookkeeping kernels
+
+
+def test_time_and_reset_kernels_match_twins(device, rng):
+    env_count = 9
+    time_in = rng.uniform(0.0, 3.0, size=env_count)
+    length = rng.integers(0, 200, size=env_count)
+    t_out, len_out = _poison(env_count), _i(length)
+    wp.launch(ki.advance_time_kernel, dim=env_count, inputs=[1.0 / 60.0, _f(time_in)], outputs=[t_out, len_out])
+    want_t, want_len = ri.advance_time(1.0 / 60.0, time_in, length)
+    np.testing.assert_allclose(t_out.numpy(), want_t, rtol=1e-6)
+    np.testing.assert_array_equal(len_out.numpy(), want_len)
+
+    off = _poison(env_count)
+    wp.launch(ki.offset_time_kernel, dim=env_count, inputs=[0.25, _f(time_in)], outputs=[off])
+    np.testing.assert_allclose(off.numpy(), ri.offset_time(0.25, time_in), rtol=1e-6)
+
+    counter = _i([41])
+    wp.launch(ki.count_step_kernel, dim=1, inputs=[counter])
+    np.testing.assert_array_equal(counter.numpy(), ri.count_step([41]))
+
+    done = (rng.uniform(size=env_count) < 0.5).astype(np.int32)
+    done[:2] = [1, 0]
+    for random_start in (1, 0):
+        ref_time, ep_len = _f(time_in), _i(length)
+        wp.launch(ki.reset_phase_kernel, dim=env_count, inputs=[17, 1.2667, random_start, _i(done), _i([42])],
+                  outputs=[ref_time, ep_len])
+        want_t, want_len = ri.reset_phase(17, 1.2667, random_start, done, [42], time_in, length)
+        np.testing.assert_allclose(ref_time.numpy(), want_t, rtol=1e-6, atol=1e-7)
+        np.testing.assert_array_equal(ep_len.numpy(), want_len)
+        kept = done == 0
+        np.testing.assert_allclose(ref_time.numpy()[kept], time_in[kept], rtol=1e-6)
+        if random_start:
+            assert ((want_t[~kept] >= 0.0) & (want_t[~kept] < 1.2667)).all()
+
+
+def test_action_and_target_kernels_match_twins(device, rng):
+    env_count = 4
+    types = skeleton.joint_types()
+    action_body, action_component = [], []
+    for b, t in enumerate(types):
+        if t == skeleton.JOINT_SPHERICAL:
+            action_body += [b, b, b]
+            action_component += [0, 1, 2]
+        elif t == skeleton.JOINT_REVOLUTE:
+            action_body.append(b)
+            action_component.append(0)
+    actions = rng.normal(scale=1.5, size=(env_count, len(action_body)))  # some beyond the clip
+    out = _poison((env_count, B), wp.vec3)
+    wp.launch(ki.scatter_action_kernel, dim=env_count, inputs=[_i(action_body), _i(action_component), 0.5, 1.0,
+                                                               _f(actions)], outputs=[out])
+    want = ri.scatter_action(action_body, action_component, 0.5, 1.0, actions, B)
+    np.testing.assert_allclose(out.numpy(), want, rtol=1e-6)
+    assert np.abs(out.numpy()).max() == pytest.approx(0.5)
+
+    ref_q = _unit_quats(rng, (env_count, B))
+    axes = skeleton.joint_axes()
+    tq, ta = _poison((env_count, B), wp.quat), _poison((env_count, B))
+    wp.launch(ki.reference_targets_kernel, dim=(env_count, B), inputs=[_i(types), _v3(axes), _q(ref_q)],
+              outputs=[tq, ta])
+    want_q, want_a = ri.reference_targets(types, axes, ref_q)
+    np.testing.assert_allclose(tq.numpy(), want_q, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(ta.numpy(), want_a, rtol=1e-5, atol=1e-6)
+
+    pos = rng.normal(size=(env_count, B, 3))
+    vel = rng.normal(size=(env_count, B, 3))
+    rp, rv = _poison(env_count, wp.vec3), _poison(env_count, wp.vec3)
+    wp.launch(ki.root_from_reference_kernel, dim=env_count, inputs=[_v3(pos), _v3(vel)], outputs=[rp, rv])
+    want_p, want_v = ri.root_from_reference(pos, vel)
+    np.testing.assert_allclose(rp.numpy(), want_p, rtol=1e-6)
+    np.testing.assert_allclose(rv.numpy(), want_v, rtol=1e-6)
+
+
+def test_capsule_lowest_point_twin_closed_form():
+    """A capsule along body +z, centre 0.2 m up the body axis, half-length 0.1 m, radius 0.05 m, body frame at
+    z = 1 m. Tipped 90° about x, the axis lies along -y and the centre at z = 1: lowest z = 1 − 0.05 = 0.95.
+    Upright: lowest z = 1 + 0.2 − 0.1 − 0.05 = 1.05."""
+    q = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), np.pi / 2)
+    z = ri.capsule_lowest_z(np.array([0.0, 0.0, 1.0]), q, np.array([0.0, 0.0, 0.2]), np.array([0.0, 0.0, 1.0]),
+                            0.1, 0.05)
+    assert z == pytest.approx(0.95)
+    z_up = ri.capsule_lowest_z(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.2]),
+                               np.array([0.0, 0.0, 1.0]), 0.1, 0.05)
+    assert z_up == pytest.approx(1.0 + 0.2 - 0.1 - 0.05)
