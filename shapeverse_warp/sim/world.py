@@ -183,7 +183,8 @@ class CharacterWorlds:
         action: PD target offsets [rad] (axis-angle for ball joints, x component for hinges), (N, B).
         torque: last substep's joint torques [N m] (ball: parent frame; hinge: x component), (N, B).
         kp, kd, torque_limit: per-world gains, shape (N, B).
-        hold_mask: worlds whose root is pinned at ``hold_coords`` (N,) int; hold_coords (N, 7).
+        hold_mask: worlds whose root is pinned at ``hold_coords`` (N,) int; hold_coords (N, 7). Set both
+            with :meth:`set_root_hold`, which also makes the held roots kinematic in the solver.
         body_pos, body_quat, body_lin_vel, body_ang_vel, local_q, local_ang_vel: canonical state
             written by :meth:`read_state`, shape (N, B); see kernels/sim_state.py for meanings and units.
     """
@@ -417,6 +418,32 @@ class CharacterWorlds:
                 | flags.JOINT_DOF_PROPERTIES
             )
             self._graph = None
+
+    def set_root_hold(self, world_mask, hold_coords=None):
+        """Pin (or release) the roots of the masked worlds; host-side, call between frames.
+
+        A held root is switched to a kinematic body in the solver (a weld to the world, re-centred on the
+        root's coordinates before every substep), so the joints carry the character's weight as on a
+        fixed base; after every substep ``hold_root_kernel`` also resets it to ``hold_coords`` with zero
+        velocity. Resetting coordinates alone is not a hold: during the substep the root would fall
+        freely, taking the limbs with it, and the joints would feel no gravity load.
+
+        Args:
+            world_mask: (N,) nonzero for worlds whose root is held (others are released).
+            hold_coords: optional (N, 7) root coordinates (position [m], quaternion x, y, z, w); the
+                ``hold_coords`` array may also be rewritten later (e.g. per frame) without calling this.
+        """
+        mask = np.asarray(world_mask).astype(np.int32).reshape(self.world_count)
+        if hold_coords is not None:
+            self.hold_coords.assign(np.asarray(hold_coords, dtype=np.float32).reshape(self.world_count, 7))
+        self.hold_mask.assign(mask)
+        flags = self.model.body_flags.numpy()
+        roots = np.arange(self.world_count) * self.body_count
+        kinematic, dynamic = int(self._newton.BodyFlags.KINEMATIC), int(self._newton.BodyFlags.DYNAMIC)
+        flags[roots] = np.where(mask != 0, kinematic, dynamic)
+        self.model.body_flags.assign(flags)
+        self.solver.notify_model_changed(self._newton.ModelFlags.BODY_PROPERTIES)
+        self._graph = None
 
     # ------------------------------------------------------------------ state I/O
 
