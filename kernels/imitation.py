@@ -418,3 +418,25 @@ def root_from_reference_kernel(
     env = wp.tid()
     root_pos_out[env] = ref_body_pos[env, 0]
     root_vel_out[env] = ref_body_lin_vel[env, 0]
+
+
+@wp.kernel
+def sanitize_invalid_kernel(
+    # State in:
+    cause: wp.array(dtype=int),
+    # Out:
+    terms_out: wp.array2d(dtype=float),
+    reward_out: wp.array(dtype=float),
+    final_obs_out: wp.array2d(dtype=float),
+):
+    """Envs that ended invalid (non-finite or exploded state) get reward 0, reward terms 0 and a zero final
+    observation: the NaNs of their last state would otherwise reach the learner (V(final_obs) · time_out is
+    NaN even when time_out is 0) and the logged means."""
+    env = wp.tid()
+    if cause[env] != CAUSE_INVALID:
+        return
+    for k in range(terms_out.shape[1]):
+        terms_out[env, k] = 0.0
+    reward_out[env] = 0.0
+    for k in range(final_obs_out.shape[1]):
+        final_obs_out[env, k] = 0.0

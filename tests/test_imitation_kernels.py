@@ -401,3 +401,21 @@ def test_capsule_lowest_point_twin_closed_form():
     z_up = ri.capsule_lowest_z(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.2]),
                                np.array([0.0, 0.0, 1.0]), 0.1, 0.05)
     assert z_up == pytest.approx(1.0 + 0.2 - 0.1 - 0.05)
+
+
+def test_sanitize_invalid_kernel_matches_twin(device, rng):
+    env_count = 5
+    cause = np.array([0, 5, 3, 5, 4])
+    terms = rng.uniform(size=(env_count, 8))
+    terms[1, 2] = np.nan
+    reward = rng.uniform(size=env_count)
+    reward[3] = np.nan
+    final_obs = rng.normal(size=(env_count, 7))
+    final_obs[1, :] = np.nan
+    t, r, o = _f(terms), _f(reward), _f(final_obs)
+    wp.launch(ki.sanitize_invalid_kernel, dim=env_count, inputs=[_i(cause)], outputs=[t, r, o])
+    want = ri.sanitize_invalid(cause, terms, reward, final_obs)
+    for got, w in zip((t.numpy(), r.numpy(), o.numpy()), want):
+        assert np.isfinite(got).all()
+        np.testing.assert_allclose(got, w, rtol=1e-6)
+    np.testing.assert_allclose(r.numpy()[[0, 2, 4]], reward[[0, 2, 4]], rtol=1e-6)  # valid envs untouched

@@ -208,3 +208,13 @@ def offset_time(offset, time_in):
 def root_from_reference(ref_body_pos, ref_body_lin_vel):
     """Twin of ``root_from_reference_kernel``: returns (root_pos (N, 3), root_vel (N, 3))."""
     return np.array(ref_body_pos[:, 0], dtype=np.float64), np.array(ref_body_lin_vel[:, 0], dtype=np.float64)
+
+
+def sanitize_invalid(cause, terms, reward, final_obs):
+    """Twin of ``sanitize_invalid_kernel``: returns (terms, reward, final_obs) with invalid envs zeroed."""
+    invalid = np.asarray(cause) == CAUSE_INVALID
+    terms, reward, final_obs = (np.array(a, dtype=np.float64) for a in (terms, reward, final_obs))
+    terms[invalid] = 0.0
+    reward[invalid] = 0.0
+    final_obs[invalid] = 0.0
+    return terms, reward, final_obs

@@ -7,7 +7,8 @@ retargeting kernel) on the simulation device; torch sees zero-copy views of the 
 1. actions -> clipped, scaled PD offsets per body;
 2. reference at t + dt -> PD targets;  3. substeps (PD torques every substep, solver);
 4. clip time += dt;  5. canonical state read back;  6. reward terms;  7. termination;
-8. final observation (before reset, for time-out bootstrapping);
+8. final observation (before reset, for time-out bootstrapping); invalid envs' reward and final
+   observation zeroed;
 9. reset of done envs at a random clip phase (reference state initialization), state written;
 10. reference at the next frame -> observation.
 """
@@ -319,6 +320,9 @@ class ImitationEnv:
         # The state reached, observed before any reset (time-out bootstrapping).
         self._evaluate_next()
         self._launch_observation(self.final_obs)
+        # Exploded worlds: keep their NaNs out of rewards, logged means and V(final_obs).
+        wp.launch(ki.sanitize_invalid_kernel, dim=n, inputs=[self.cause],
+                  outputs=[self.reward_terms, self.rewards, self.final_obs], device=dev)
         wp.launch(ki.count_step_kernel, dim=1, inputs=[self.step_counter], device=dev)
         self._launch_reset(self.done)
         self.sim.read_state()
