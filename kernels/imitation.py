@@ -145,11 +145,13 @@ def reward_kernel(
     body_pos: wp.array2d(dtype=wp.vec3),
     body_quat: wp.array2d(dtype=wp.quat),
     body_ang_vel: wp.array2d(dtype=wp.vec3),
+    local_q: wp.array2d(dtype=wp.quat),
     local_ang_vel: wp.array2d(dtype=wp.vec3),
     torque: wp.array2d(dtype=wp.vec3),
     ref_body_pos: wp.array2d(dtype=wp.vec3),
     ref_body_quat: wp.array2d(dtype=wp.quat),
     ref_body_ang_vel: wp.array2d(dtype=wp.vec3),
+    ref_local_q: wp.array2d(dtype=wp.quat),
     ref_local_ang_vel: wp.array2d(dtype=wp.vec3),
     # Out:
     terms_out: wp.array2d(dtype=float),
@@ -157,7 +159,8 @@ def reward_kernel(
 ):
     """Reward terms per env (DeepMimic forms):
 
-    * pose: exp(-scales[0] Σ_b angle(q̂_b⁻¹ q_b)²), world body rotations, root included;
+    * pose: exp(-scales[0] Σ_b angle(q̂_b⁻¹ q_b)²) over local joint rotations, the root's world rotation
+      included (DeepMimic: joint rotations, so a root tilt is counted once, not once per body);
     * velocity: exp(-scales[1] Σ_b ‖ω̂_b − ω_b‖²), joint angular velocities (root: world);
     * end effector: exp(-scales[2] Σ_e ‖p̂_e − p_e‖²), world positions of hands and feet;
     * com: exp(-scales[3] ‖ĉ − c‖²), whole-body COM (both from this body's masses);
@@ -175,7 +178,7 @@ def reward_kernel(
     ref_com = wp.vec3(0.0, 0.0, 0.0)
     total_mass = wp.float32(0.0)
     for b in range(body_count):
-        angle = wp.length(quat_to_rotvec(quat_conj(ref_body_quat[env, b]) * body_quat[env, b]))
+        angle = wp.length(quat_to_rotvec(quat_conj(ref_local_q[env, b]) * local_q[env, b]))
         pose_err += angle * angle
         if b == 0:
             dv = ref_body_ang_vel[env, 0] - body_ang_vel[env, 0]

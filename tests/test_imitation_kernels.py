@@ -140,16 +140,19 @@ def _reward_inputs(rng, env_count):
 def test_reward_kernel_matches_twin(device, rng):
     env_count = 6
     s, m = _reward_inputs(rng, env_count)
+    # Reference joint rotations a few degrees from the simulated ones, so r_p is not saturated.
+    from shapeverse_warp.kernels.reference.math import quat_from_rotvec, quat_mul
+    s["ref_local_q"] = quat_mul(quat_from_rotvec(rng.normal(scale=0.05, size=(env_count, B, 3))), s["local_q"])
     terms = _poison((env_count, ri.REWARD_TERM_COUNT))
     reward = _poison(env_count)
     wp.launch(ki.reward_kernel, dim=env_count, inputs=[
         _f(m["weights"]), _f(m["scales"]), m["energy_k"], _f(m["theta"]), _f(m["subtree_mass"]), _f(m["body_mass"]),
         _v3(m["body_com"]), _i(m["end_effectors"]), _v3(s["body_pos"]), _q(s["body_quat"]), _v3(s["body_ang_vel"]),
-        _v3(s["local_ang_vel"]), _v3(s["torque"]), _v3(s["ref_body_pos"]), _q(s["ref_body_quat"]),
-        _v3(s["ref_body_ang_vel"]), _v3(s["ref_local_ang_vel"])], outputs=[terms, reward])
+        _q(s["local_q"]), _v3(s["local_ang_vel"]), _v3(s["torque"]), _v3(s["ref_body_pos"]), _q(s["ref_body_quat"]),
+        _v3(s["ref_body_ang_vel"]), _q(s["ref_local_q"]), _v3(s["ref_local_ang_vel"])], outputs=[terms, reward])
     want_terms, want_reward = ri.reward(**m, **{k: s[k] for k in (
-        "body_pos", "body_quat", "body_ang_vel", "local_ang_vel", "torque", "ref_body_pos", "ref_body_quat",
-        "ref_body_ang_vel", "ref_local_ang_vel")})
+        "body_pos", "body_quat", "body_ang_vel", "local_q", "local_ang_vel", "torque", "ref_body_pos",
+        "ref_body_quat", "ref_body_ang_vel", "ref_local_q", "ref_local_ang_vel")})
     got = terms.numpy()
     assert np.isfinite(got).all()
     # The inputs put every exponential term well inside (0, 1): the comparison is not between saturated values.
@@ -162,7 +165,8 @@ def test_reward_terms_hand_computed(device):
     """Three bodies (root 0, body 1 child of 0, body 2 an end effector), one env. Every number below is
     worked out by hand from the definitions in docs/REWARD.md.
 
-    Pose: the reference turns body 1 by 0.5 rad about +x, everything else identical:
+    Pose: the reference turns body 1 by 0.5 rad about +x (its local and world rotation: its parent, the
+    root, is not turned), everything else identical:
         Σ angle² = 0.25 -> r_p = exp(-2 · 0.25) = exp(-0.5) = 0.6065307.
     Velocity: root world ω̂ − ω = (1, 0, 0), body 1 local ω̂ − ω = (0, 3, 0), body 2 equal:
         Σ‖Δω‖² = 1 + 9 = 10 -> r_v = exp(-0.1 · 10) = exp(-1) = 0.3678794.
@@ -196,8 +200,9 @@ def test_reward_terms_hand_computed(device):
     reward = _poison(1)
     wp.launch(ki.reward_kernel, dim=1, inputs=[
         _f([0.65, 0.1, 0.15, 0.1]), _f([2.0, 0.1, 40.0, 10.0]), energy_k, _f([0.3]), _f([[20.0, 10.0, 5.0]]),
-        _f([[10.0, 5.0, 5.0]]), _v3(com), _i([2]), _v3(body_pos), _q(body_quat), _v3(zeros), _v3(zeros), _v3(torque),
-        _v3(ref_pos), _q(ref_quat), _v3(ref_root_w), _v3(ref_local_w)], outputs=[terms, reward])
+        _f([[10.0, 5.0, 5.0]]), _v3(com), _i([2]), _v3(body_pos), _q(body_quat), _v3(zeros), _q(body_quat),
+        _v3(zeros), _v3(torque), _v3(ref_pos), _q(ref_quat), _v3(ref_root_w), _q(ref_quat), _v3(ref_local_w)],
+        outputs=[terms, reward])
     got = terms.numpy()[0]
     expect = [0.6065307, 0.3678794, 0.6703200, 0.9698567, 0.6285666, 0.5, 0.3, 0.5899966]
     np.testing.assert_allclose(got, expect, rtol=2e-5)

@@ -62,7 +62,8 @@ def observation(shape_state, clip_duration, body_pos, body_quat, body_lin_vel, b
 
 
 def reward(weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, end_effectors, body_pos, body_quat,
-           body_ang_vel, local_ang_vel, torque, ref_body_pos, ref_body_quat, ref_body_ang_vel, ref_local_ang_vel):
+           body_ang_vel, local_q, local_ang_vel, torque, ref_body_pos, ref_body_quat, ref_body_ang_vel, ref_local_q,
+           ref_local_ang_vel):
     """Twin of ``reward_kernel``: returns (terms (N, 8), reward (N,)).
 
     Columns: pose, velocity, end_effector, com, imitation, energy, theta, total.
@@ -73,7 +74,7 @@ def reward(weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, 
     mass = np.asarray(body_mass, dtype=np.float64)[rows % body_mass.shape[0]]  # (N, B)
     m_j = np.asarray(subtree_mass, dtype=np.float64)[rows % subtree_mass.shape[0]]
     com_local = np.asarray(body_com, dtype=np.float64)[rows % body_com.shape[0]]
-    angle = np.linalg.norm(quat_to_rotvec(quat_mul(quat_conj(ref_body_quat), body_quat)), axis=-1)  # (N, B)
+    angle = np.linalg.norm(quat_to_rotvec(quat_mul(quat_conj(ref_local_q), local_q)), axis=-1)  # (N, B)
     pose_err = np.sum(angle**2, axis=1)
     dv = np.concatenate([ref_body_ang_vel[:, :1] - body_ang_vel[:, :1],
                          ref_local_ang_vel[:, 1:] - local_ang_vel[:, 1:]], axis=1)

@@ -302,8 +302,9 @@ class ImitationEnv:
         wp.launch(ki.reward_kernel, dim=n,
                   inputs=[self._weights, self._scales, float(self.reward_cfg.energy_k), self._theta,
                           self._subtree_mass, self._body_mass, self._body_com, self._end_effectors,
-                          self.sim.body_pos, self.sim.body_quat, self.sim.body_ang_vel, self.sim.local_ang_vel,
-                          self.sim.torque, ref.body_pos, ref.body_quat, ref.body_ang_vel, ref.joint_ang_vel],
+                          self.sim.body_pos, self.sim.body_quat, self.sim.body_ang_vel, self.sim.local_q,
+                          self.sim.local_ang_vel, self.sim.torque, ref.body_pos, ref.body_quat, ref.body_ang_vel,
+                          ref.joint_q, ref.joint_ang_vel],
                   outputs=[self.reward_terms, self.rewards], device=dev)
         wp.launch(ki.termination_kernel, dim=n,
                   inputs=[self._standing_height, float(self.cfg.pelvis_fraction), float(self.cfg.head_fraction),
