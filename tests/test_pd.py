@@ -23,8 +23,9 @@ def _unit_quats(rng, shape):
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
+@pytest.mark.parametrize("tracking", [False, True])
 @pytest.mark.parametrize("damping_in_solver", [0, 1])
-def test_pd_kernel_matches_twin(device, rng, damping_in_solver):
+def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
     types = joint_types()
     cs, ds, cc, dc = _layout(types)
     world_count = 3
@@ -44,23 +45,28 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver):
     joint_f = wp.array(np.full(world_count * dc, np.nan, np.float32), dtype=float)
     torque = wp.array(np.full((world_count, BODY_COUNT, 3), np.nan, np.float32), dtype=wp.vec3)
     f32 = np.float32
-    wp.launch(kpd.pd_torque_kernel, dim=(world_count, BODY_COUNT), inputs=[
+    ref_vel = rng.normal(scale=2.0, size=(world_count, BODY_COUNT, 3)) if tracking else None
+    inputs = [
         wp.array(types, dtype=int), wp.array(cs, dtype=int), wp.array(ds, dtype=int), cc, dc,
         wp.array(kp.astype(f32), dtype=float), wp.array(kd.astype(f32), dtype=float),
         wp.array(limit.astype(f32), dtype=float), damping_in_solver,
         wp.array(joint_q.astype(f32), dtype=float), wp.array(joint_qd.astype(f32), dtype=float),
         wp.array(ref_q.astype(f32), dtype=wp.quat), wp.array(ref_angle.astype(f32), dtype=float),
-        wp.array(action.astype(f32), dtype=wp.vec3),
-    ], outputs=[joint_f, torque])
+    ]
+    if tracking:
+        inputs.append(wp.array(ref_vel.astype(f32), dtype=wp.vec3))
+    inputs.append(wp.array(action.astype(f32), dtype=wp.vec3))
+    kernel = kpd.pd_torque_tracking_kernel if tracking else kpd.pd_torque_kernel
+    wp.launch(kernel, dim=(world_count, BODY_COUNT), inputs=inputs, outputs=[joint_f, torque])
     want_f, want_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
-                                     ref_q, ref_angle, action)
+                                     ref_q, ref_angle, action, ref_vel)
     got_f, got_tau = joint_f.numpy(), torque.numpy()
     assert np.isfinite(got_f).all() and np.isfinite(got_tau).all()
     np.testing.assert_allclose(got_f, want_f, rtol=1e-4, atol=2e-3)
     np.testing.assert_allclose(got_tau, want_tau, rtol=1e-4, atol=2e-3)
     # Some springs clip at their limit: without limits the twin's answer differs.
     free_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, np.full_like(limit, 1e9), damping_in_solver, joint_q,
-                              joint_qd, ref_q, ref_angle, action)
+                              joint_qd, ref_q, ref_angle, action, ref_vel)
     assert not np.allclose(free_f, want_f)
 
 

@@ -8,11 +8,14 @@ JOINT_FREE, JOINT_SPHERICAL, JOINT_REVOLUTE = 0, 1, 2
 
 
 def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
-              damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action):
-    """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them."""
+              damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action, ref_joint_vel=None):
+    """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them (``pd_torque_tracking_kernel``
+    when ``ref_joint_vel`` (N, B, 3) is given)."""
     world_count, body_count = action.shape[:2]
     joint_f = np.zeros(world_count * dof_count)
     torque = np.zeros((world_count, body_count, 3))
+    if ref_joint_vel is None:
+        ref_joint_vel = np.zeros((world_count, body_count, 3))
     for w in range(world_count):
         for b in range(body_count):
             qs = w * coord_count + coord_start[b]
@@ -23,13 +26,14 @@ def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd
                 q = joint_q[qs:qs + 4]
                 omega = joint_qd[ds:ds + 3]
                 q_target = quat_mul(quat_from_rotvec(action[w, b]), ref_joint_q[w, b])
-                spring = np.clip(gp * quat_to_rotvec(quat_mul(q_target, quat_conj(q))), -limit, limit)
+                error = quat_to_rotvec(quat_mul(q_target, quat_conj(q)))
+                spring = np.clip(gp * error, -limit, limit) + gd * ref_joint_vel[w, b]
                 tau = spring - gd * omega
                 joint_f[ds:ds + 3] = spring if damping_in_solver else tau
                 torque[w, b] = tau
             elif joint_type[b] == JOINT_REVOLUTE:
                 target = ref_joint_angle[w, b] + action[w, b, 0]
-                spring = np.clip(gp * (target - joint_q[qs]), -limit, limit)
+                spring = np.clip(gp * (target - joint_q[qs]), -limit, limit) + gd * ref_joint_vel[w, b, 0]
                 tau = spring - gd * joint_qd[ds]
                 joint_f[ds] = spring if damping_in_solver else tau
                 torque[w, b] = [tau, 0.0, 0.0]

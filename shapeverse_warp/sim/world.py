@@ -180,6 +180,8 @@ class CharacterWorlds:
         joint_type: per-body joint type as simulated (Warp int array, (B,)).
         ref_joint_q: PD reference local rotations (x, y, z, w), shape (N, B) — written by the env.
         ref_joint_angle: PD reference hinge angles [rad], shape (N, B).
+        ref_joint_vel: reference joint angular velocities the damping tracks [rad/s] (parent frame; hinges
+            use the axis component as x), shape (N, B); zeros (the default) damp toward rest.
         action: PD target offsets [rad] (axis-angle for ball joints, x component for hinges), (N, B).
         torque: last substep's joint torques [N m] (ball: parent frame; hinge: x component), (N, B).
         kp, kd, torque_limit: per-world gains, shape (N, B).
@@ -309,6 +311,7 @@ class CharacterWorlds:
         self.torque_limit = wp.zeros((n, bc), dtype=float, device=dev)
         self.ref_joint_q = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, bc, 1)), dtype=wp.quat, device=dev)
         self.ref_joint_angle = wp.zeros((n, bc), dtype=float, device=dev)
+        self.ref_joint_vel = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.action = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.torque = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.hold_mask = wp.zeros(n, dtype=int, device=dev)
@@ -485,11 +488,12 @@ class CharacterWorlds:
 
     def _pd(self):
         wp.launch(
-            pd_kernels.pd_torque_kernel,
+            pd_kernels.pd_torque_tracking_kernel,
             dim=(self.world_count, self.body_count),
             inputs=[self.joint_type, self.coord_start, self.dof_start, self.coord_count, self.dof_count,
                     self.kp, self.kd, self.torque_limit, int(self.control_cfg.damping_in_solver),
-                    self.state.joint_q, self.state.joint_qd, self.ref_joint_q, self.ref_joint_angle, self.action],
+                    self.state.joint_q, self.state.joint_qd, self.ref_joint_q, self.ref_joint_angle,
+                    self.ref_joint_vel, self.action],
             outputs=[self.control.joint_f, self.torque],
             device=self.device,
         )
