@@ -147,6 +147,23 @@ def _segment_distance(p0, p1, q0, q1) -> float:
     return float(np.min(np.linalg.norm(a[:, None] - b[None], axis=-1)))
 
 
+def _segment_distance_exact(p0, p1, q0, q1) -> np.ndarray:
+    """Closest distance between segments p0-p1 and q0-q1, vectorized over leading axes (..., 3) -> (...)."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.sum(d1 * d1, axis=-1)
+    e = np.sum(d2 * d2, axis=-1)
+    f = np.sum(d2 * r, axis=-1)
+    c = np.sum(d1 * r, axis=-1)
+    b = np.sum(d1 * d2, axis=-1)
+    denom = a * e - b * b
+    safe_a, safe_e = np.maximum(a, 1e-12), np.maximum(e, 1e-12)
+    s = np.where(denom > 1e-12, np.clip((b * f - c * e) / np.maximum(denom, 1e-12), 0.0, 1.0), 0.0)
+    t = (b * s + f) / safe_e
+    s = np.where(t < 0.0, np.clip(-c / safe_a, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / safe_a, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    return np.linalg.norm(p0 + d1 * s[..., None] - (q0 + d2 * t[..., None]), axis=-1)
+
+
 def rest_overlap_pairs(bodies: BodyBatch, margin: float = 0.01) -> list[tuple[int, int]]:
     """Body pairs (not parent-child) whose capsules overlap in the rest pose in any character.
 
@@ -157,13 +174,23 @@ def rest_overlap_pairs(bodies: BodyBatch, margin: float = 0.01) -> list[tuple[in
     half = bodies.capsule_axis * bodies.capsule_half_length[..., None]
     ends_a, ends_b = center - half, center + half
     pairs = set()
+    t = np.linspace(0.0, 1.0, 33)
+    # Sampled points along every capsule axis, (N, B, 33, 3); all characters of a pair at once.
+    samples = ends_a[:, :, None] + (ends_b - ends_a)[:, :, None] * t[None, None, :, None]
     for i in range(BODY_COUNT):
         for j in range(i + 1, BODY_COUNT):
             if BODY_PARENTS[j] == i or BODY_PARENTS[i] == j:
                 continue
-            for n in range(bodies.count):
-                gap = _segment_distance(ends_a[n, i], ends_b[n, i], ends_a[n, j], ends_b[n, j])
-                if gap < bodies.capsule_radius[n, i] + bodies.capsule_radius[n, j] + margin:
+            reach = bodies.capsule_radius[:, i] + bodies.capsule_radius[:, j] + margin
+            # The exact distance bounds the sampled one from below: only characters it cannot rule out
+            # are sampled (same result as sampling all, far cheaper for thousands of bodies).
+            exact = _segment_distance_exact(ends_a[:, i], ends_b[:, i], ends_a[:, j], ends_b[:, j])
+            candidates = np.flatnonzero(exact < reach)
+            for start in range(0, len(candidates), 1024):
+                sel = candidates[start:start + 1024]
+                a, b = samples[sel, i], samples[sel, j]
+                gap = np.sqrt(np.min(np.sum((a[:, :, None] - b[:, None]) ** 2, axis=-1), axis=(1, 2)))
+                if np.any(gap < reach[sel]):
                     pairs.add((i, j))
                     break
     return sorted(pairs)
