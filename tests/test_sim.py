@@ -103,19 +103,35 @@ def test_per_world_parameters_in_solver(device):
     assert np.isfinite(worlds.body_pos.numpy()).all()
 
 
-def test_passive_ragdoll_falls_without_nan(device):
-    bodies = make_bodies([0.8, 1.0, 1.2], girths=[1.3, 1.0, 0.8])
+def _ragdoll_bodies(kind):
+    if kind == "presets":
+        from shapeverse_warp.body.presets import PRESETS
+        from shapeverse_warp.body.select import resolve_bodies
+
+        return resolve_bodies(list(PRESETS))
+    return make_bodies([0.8, 1.0, 1.2], girths=[1.3, 1.0, 0.8])
+
+
+@pytest.mark.parametrize("kind", ["hand_made", "presets"])
+def test_passive_ragdoll_falls_without_nan(device, kind):
+    bodies = _ragdoll_bodies(kind)
     zero_gains = ControlConfig(gains={group: [0.0, 0.0, 0.0] for group in DEFAULT_GAINS})
     worlds = CharacterWorlds(bodies, control_cfg=zero_gains, device=device)
-    lowest = np.inf
+    lowest, lowest_at_rest = np.inf, np.inf
     for frame in range(600):  # 10 s at 60 Hz
         worlds.step()
-        if frame % 30 == 29:
+        if frame % 5 == 4:
             worlds.read_state()
             pos, quat = worlds.body_pos.numpy(), worlds.body_quat.numpy()
             assert np.isfinite(pos).all() and np.isfinite(quat).all(), f"NaN at frame {frame}"
-            lowest = min(lowest, _capsule_lowest_z(bodies, pos, quat).min())
-    assert lowest > -0.01
+            z = _capsule_lowest_z(bodies, pos, quat).min()
+            lowest = min(lowest, z)
+            if frame >= 480:
+                lowest_at_rest = min(lowest_at_rest, z)
+    # A light hand hitting the ground at a few m/s sinks up to ~3 cm for a substep or two (contacts act
+    # once penetrating, 2 cm per substep at 5 m/s and 240 Hz); lying on the ground, less than 1 cm.
+    assert lowest > -0.035
+    assert lowest_at_rest > -0.01
     # It did fall: every pelvis ends far below its standing height.
     assert (pos[:, 0, 2] < 0.6 * bodies.joint_offset[:, 0, 2]).all()
     assert np.abs(worlds.torque.numpy()).max() == 0.0
