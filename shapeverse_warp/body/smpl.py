@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import zipfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,7 +122,7 @@ def load_smpl(path: str) -> SmplModel:
         else:
             with open(path, "rb") as f:
                 raw = _RestrictedUnpickler(f, encoding="latin1").load()
-    except (OSError, ValueError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
+    except (OSError, ValueError, pickle.UnpicklingError, EOFError, AttributeError, zipfile.BadZipFile) as exc:
         raise BodyError(f"{path}: not a readable SMPL model file ({exc})") from None
     if not isinstance(raw, dict):
         raise BodyError(f"{path}: expected a dict of arrays, got {type(raw).__name__}")
