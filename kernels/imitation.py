@@ -380,18 +380,24 @@ def reference_targets_kernel(
     joint_axis: wp.array(dtype=wp.vec3),
     # State in:
     ref_local_q: wp.array2d(dtype=wp.quat),
+    ref_local_ang_vel: wp.array2d(dtype=wp.vec3),
     # Out:
     target_q_out: wp.array2d(dtype=wp.quat),
     target_angle_out: wp.array2d(dtype=float),
+    target_vel_out: wp.array2d(dtype=wp.vec3),
 ):
-    """PD reference from the retargeted clip: local rotations, and for hinges the twist angle [rad]."""
+    """PD reference from the retargeted clip: local rotations, hinge twist angles [rad], and the joint
+    velocities the damping tracks [rad/s] (parent frame; hinges: the axis component, stored in x)."""
     env, b = wp.tid()
     q = ref_local_q[env, b]
+    w = ref_local_ang_vel[env, b]
     target_q_out[env, b] = q
     if joint_type[b] == 2:
         target_angle_out[env, b] = quat_twist_angle(q, joint_axis[b])
+        target_vel_out[env, b] = wp.vec3(wp.dot(w, joint_axis[b]), 0.0, 0.0)
     else:
         target_angle_out[env, b] = 0.0
+        target_vel_out[env, b] = w
 
 
 @wp.kernel

@@ -379,12 +379,14 @@ def test_action_and_target_kernels_match_twins(device, rng):
 
     ref_q = _unit_quats(rng, (env_count, B))
     axes = skeleton.joint_axes()
-    tq, ta = _poison((env_count, B), wp.quat), _poison((env_count, B))
-    wp.launch(ki.reference_targets_kernel, dim=(env_count, B), inputs=[_i(types), _v3(axes), _q(ref_q)],
-              outputs=[tq, ta])
-    want_q, want_a = ri.reference_targets(types, axes, ref_q)
+    ref_w = rng.normal(size=(env_count, B, 3))
+    tq, ta, tv = _poison((env_count, B), wp.quat), _poison((env_count, B)), _poison((env_count, B), wp.vec3)
+    wp.launch(ki.reference_targets_kernel, dim=(env_count, B), inputs=[_i(types), _v3(axes), _q(ref_q), _v3(ref_w)],
+              outputs=[tq, ta, tv])
+    want_q, want_a, want_v = ri.reference_targets(types, axes, ref_q, ref_w)
     np.testing.assert_allclose(tq.numpy(), want_q, rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(ta.numpy(), want_a, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(tv.numpy(), want_v, rtol=1e-5, atol=1e-6)
 
     pos = rng.normal(size=(env_count, B, 3))
     vel = rng.normal(size=(env_count, B, 3))

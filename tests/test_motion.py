@@ -314,3 +314,26 @@ def test_unknown_files(tmp_path):
     path = tmp_path / "notes.bvh"
     path.write_text("hello")
     _expect(path, "unknown motion format")
+
+
+def test_close_loop_removes_the_wrap_jump():
+    """The embedded walk's last frame differs from its first (28° at the right shoulder); after
+    close_loop the two are equal, the first frame is untouched, and the step across the wrap is no
+    larger than the largest step inside the clip."""
+    from shapeverse_warp.kernels.reference.math import quat_angle, quat_conj, quat_mul
+    from shapeverse_warp.motion.loaders import load_motion
+
+    clip = load_motion("walk")
+    q = clip.joint_rot
+    wrap_before = quat_angle(quat_mul(q[0], quat_conj(q[-1]))).max()
+    assert np.degrees(wrap_before) > 10.0
+    closed = clip.close_loop()
+    c = closed.joint_rot
+    np.testing.assert_allclose(quat_angle(quat_mul(c[0], quat_conj(c[-1]))), 0.0, atol=1e-6)
+    np.testing.assert_allclose(c[0], q[0], atol=1e-12)
+    inner = quat_angle(quat_mul(c[1:], quat_conj(c[:-1]))).max()
+    across = quat_angle(quat_mul(c[1], quat_conj(c[-1]))).max()  # frame F-1 == frame 0, so F-1 -> 1
+    assert across <= inner + 1e-9
+    assert closed.root_pos[-1, 2] == pytest.approx(closed.root_pos[0, 2])
+    # Forward progress per cycle is kept.
+    assert closed.root_pos[-1, 0] - closed.root_pos[0, 0] == pytest.approx(clip.root_pos[-1, 0] - clip.root_pos[0, 0])

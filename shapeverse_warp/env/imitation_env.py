@@ -294,8 +294,8 @@ class ImitationEnv:
         # PD targets: the reference at the frame being stepped to.
         self._evaluate_next()
         wp.launch(ki.reference_targets_kernel, dim=(n, skeleton.BODY_COUNT),
-                  inputs=[self.sim.joint_type, self.sim.joint_axis, self.ref_next.joint_q],
-                  outputs=[self.sim.ref_joint_q, self.sim.ref_joint_angle], device=dev)
+                  inputs=[self.sim.joint_type, self.sim.joint_axis, self.ref_next.joint_q, self.ref_next.joint_ang_vel],
+                  outputs=[self.sim.ref_joint_q, self.sim.ref_joint_angle, self.sim.ref_joint_vel], device=dev)
         self.sim._substeps()
         wp.launch(ki.advance_time_kernel, dim=n, inputs=[self.frame_dt, self.ref_time],
                   outputs=[self.ref_time, self.episode_length], device=dev)

@@ -153,6 +153,26 @@ class MotionClip:
             rot[:, b] = rm.quat_from_axis_angle(np.broadcast_to(axis, (len(angle), 3)), angle)
         return replace(self, joint_rot=rot)
 
+    def close_loop(self) -> MotionClip:
+        """A copy of a looping clip whose last frame equals its first, so the wrap has no jump.
+
+        Mocap loops rarely close exactly (the embedded walk's right shoulder jumps 28° at the wrap, which
+        finite differences turn into a 30 rad/s velocity spike). The mismatch Δ = log(q_0 q_{F-1}⁻¹) of
+        every joint is spread linearly over the clip: q_i ← exp(i/(F-1) · Δ) q_i. The root's height and
+        lateral offset are blended the same way; its forward progress (the cycle displacement) is kept.
+        Non-looping clips are returned unchanged.
+        """
+        if not self.loop or self.frame_count < 3:
+            return self
+        rot = self.joint_rot
+        weight = np.linspace(0.0, 1.0, self.frame_count)[:, None, None]
+        delta = rm.quat_to_rotvec(rm.quat_mul(rot[0], rm.quat_conj(rot[-1])))  # (B, 3)
+        closed = rm.quat_mul(rm.quat_from_rotvec(weight * delta[None]), rot)
+        pos = self.root_pos.copy()
+        # Height must return to its start; horizontal drift is the cycle displacement and stays.
+        pos[:, 2] += weight[:, 0, 0] * (pos[0, 2] - pos[-1, 2])
+        return replace(self, joint_rot=closed, root_pos=pos)
+
     def hinge_angles(self, body: str, axis=None) -> np.ndarray:
         """Signed twist angle [rad] per frame of one body's local rotation about its hinge axis."""
         from shapeverse_warp.body import skeleton

@@ -102,7 +102,7 @@ class ReferenceMotion:
 
     def __init__(self, clip: MotionClip, bodies: BodyBatch, device=None, joint_types=None):
         self.device = wp.get_device(device)
-        self.clip = clip.project_hinges(joint_types)
+        self.clip = clip.close_loop().project_hinges(joint_types)
         self.bodies = bodies
         self.leg_scale = (leg_length(bodies.joint_offset) / clip.source_leg_length).astype(np.float32)
         psi, _, _ = _cycle(self.clip)
