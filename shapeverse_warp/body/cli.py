@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 
 from shapeverse_warp.body.select import add_body_arguments, bodies_from_args
 
@@ -25,18 +23,15 @@ def body_summary(batch, index: int = 0) -> dict:
 
 
 def write_json_atomic(path: str, document: dict) -> None:
-    """Write JSON to a temporary file in the target folder, then rename (parents created)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(document, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    """Write JSON to a temporary file in the target folder, then rename (parents created).
+
+    Raises:
+        ExportError: the folder cannot be created or written to (the message names ``path``).
+    """
+    from shapeverse_warp.io.atomic import atomic_output
+
+    with atomic_output(path) as tmp:
+        tmp.write_text(json.dumps(document, indent=2) + "\n")
 
 
 def format_table(summary: dict) -> str:
