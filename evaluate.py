@@ -12,7 +12,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 
 from shapeverse_warp.config import register
-from shapeverse_warp.entry import guarded
+from shapeverse_warp.entry import check_run_dir, guarded
 from shapeverse_warp.errors import ConfigError
 
 register()
@@ -32,4 +32,5 @@ def main(cfg) -> None:
 
 
 if __name__ == "__main__":
+    check_run_dir(sys.argv[1:])
     sys.exit(main())

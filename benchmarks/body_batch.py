@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import logging
 import os
 import platform
 import time
@@ -73,7 +74,7 @@ def main(argv=None) -> int:
     parser.add_argument("--bodies", type=int, default=8192)
     parser.add_argument("--repeats", type=int, default=20)
     args = parser.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # silence per-module load messages
     wp.init()
     rng = np.random.default_rng(0)
     space = default_shape_space()

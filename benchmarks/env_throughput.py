@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import logging
 import platform
 import time
 from importlib.metadata import PackageNotFoundError, version
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-save", action="store_true", help="print only, do not append to results/")
     args = parser.parse_args(argv)
 
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # silence per-module load messages
     wp.init()
     device = wp.get_device(args.device)
     cuda = device.is_cuda

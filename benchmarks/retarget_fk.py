@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import logging
 import platform
 import time
 from importlib.metadata import version
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
     parser.add_argument("--motion", default="walk")
     parser.add_argument("--no-save", action="store_true", help="print only")
     args = parser.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # silence per-module load messages
     wp.init()
     devices = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
     for device in devices:

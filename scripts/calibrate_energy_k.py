@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 
@@ -90,7 +91,7 @@ def main(argv=None) -> int:
     parser.add_argument("--cycles", type=float, default=1.0, help="held mode: clip cycles measured")
     parser.add_argument("--free-frames", type=int, default=15, help="free mode: frames measured from reset")
     args = parser.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # silence per-module load messages
     result = measure_energy(args.body, args.motion, args.mode, args.device, args.warmup_frames, args.cycles,
                             args.free_frames)
     print(f"energy_k = {result['energy_k']:.4e}  (mean E = {result['energy_mean']:.4e} (kg N m)^2 over "

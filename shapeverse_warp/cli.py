@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 
@@ -37,7 +38,7 @@ def _info(args) -> int:
     print("shapeverse_warp", version("shapeverse_warp"))
     for dist in ("warp-lang", "newton", "mujoco", "mujoco-warp", "torch", "usd-core", "anny", "hydra-core"):
         print(f"{dist:12s} {version(dist)}")
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # silence per-module load messages
     wp.init()
     devices = [str(d) for d in wp.get_devices()]
     print("warp devices", ", ".join(devices))

@@ -11,11 +11,15 @@ Each schema mirrors the runtime settings class of its module (field for field; a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import logging
+import re
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
+
+from shapeverse_warp.errors import ConfigError
 
 
 @dataclass
@@ -165,7 +169,7 @@ GROUPS = {
 def _cuda_available() -> bool:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # silence per-module load messages
     wp.init()
     return wp.is_cuda_available()
 
@@ -187,7 +191,31 @@ def register() -> None:
 
 
 def resolve_device(device: str) -> str:
-    """``auto`` -> "cuda:0" when Warp sees a GPU, else "cpu"."""
+    """``auto`` -> "cuda:0" when Warp sees a GPU, else "cpu"; "cpu", "cuda" and "cuda:N" as given.
+
+    Raises:
+        ConfigError: any other name, or a CUDA device when Warp sees none.
+    """
     if device == "auto":
         return "cuda:0" if _cuda_available() else "cpu"
+    if not isinstance(device, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise ConfigError(f"train.device: {device!r} is not auto, cpu, cuda or cuda:N")
+    if device.startswith("cuda") and not _cuda_available():
+        raise ConfigError(f"train.device: {device!r} but Warp sees no CUDA device (use cpu or auto)")
     return device
+
+
+def check_groups(cfg: DictConfig) -> None:
+    """Keys added to a group with ``+group.key=value`` (which hydra accepts even on a typed group) are
+    rejected, naming the key, before they reach a settings class.
+
+    Raises:
+        ConfigError: ``group.key: unknown key`` with the group's known keys.
+    """
+    for group, schema in GROUPS.items():
+        if group not in cfg:
+            continue
+        known = {f.name for f in fields(schema)}
+        unknown = sorted(set(cfg[group].keys()) - known)
+        if unknown:
+            raise ConfigError(f"{group}.{unknown[0]}: unknown key; {group} has {', '.join(sorted(known))}")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from shapeverse_warp.config import resolve_device
+from shapeverse_warp.config import check_groups, resolve_device
 from shapeverse_warp.env.factory import make_env
 from shapeverse_warp.env.imitation_env import EnvConfig, ImitationEnv, RewardConfig
 from shapeverse_warp.errors import ConfigError
@@ -21,7 +21,8 @@ log = logging.getLogger("shapeverse_warp")
 
 
 def settings(cfg: DictConfig) -> dict:
-    """Runtime settings objects from a composed config."""
+    """Runtime settings objects from a composed config (ConfigError for a key no schema has)."""
+    check_groups(cfg)
 
     def plain(node):
         return OmegaConf.to_container(node, resolve=True)

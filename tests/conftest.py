@@ -3,11 +3,13 @@
 The Warp kernel cache is left alone (never cleared here): cold compiles take minutes on a CPU.
 """
 
+import logging
+
 import numpy as np
 import pytest
 import warp as wp
 
-wp.config.quiet = True
+wp.config.log_level = logging.WARNING  # silence per-module load messages
 wp.init()
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 
 import numpy as np
 
@@ -107,7 +108,7 @@ def _retarget(args) -> int:
     bodies = select.bodies_from_args(args)
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # silence per-module load messages
     doc, out = retarget_data(clip, bodies, device=args.device, fps=args.fps, cycles=args.cycles)
     if args.json:
         _write_json(args.json, doc)
