@@ -20,3 +20,12 @@ class ConfigError(ShapeverseError, ValueError):
 
 class CheckpointError(ShapeverseError, ValueError):
     """A checkpoint that does not match the run (observation size, action size) or is unreadable."""
+
+
+class ExportError(ShapeverseError, ValueError):
+    """An export that cannot be written: bad rollout data (NaN positions, wrong shapes) or an
+    unwritable destination. The message names the file, the field and the value at fault."""
+
+
+class AnalysisError(ShapeverseError, ValueError):
+    """A rollout that cannot be analysed (missing field, wrong shape, non-finite values)."""

@@ -8,14 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.errors import ShapeverseError
+from shapeverse_warp.errors import AnalysisError  # noqa: F401 (re-exported)
 
 GRAVITY = 9.81
 """Standard gravity [m/s^2] used by the cost of transport."""
 
 
-class AnalysisError(ShapeverseError, ValueError):
-    """A rollout that cannot be analysed (missing field, wrong shape, non-finite values)."""
 
 
 def quat_rotate(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:

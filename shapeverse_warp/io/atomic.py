@@ -11,12 +11,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from shapeverse_warp.errors import ShapeverseError
-
-
-class ExportError(ShapeverseError, ValueError):
-    """An export that cannot be written: bad rollout data (NaN positions, wrong shapes) or an
-    unwritable destination. The message names the file, the field and the value at fault."""
+from shapeverse_warp.errors import ExportError
 
 
 def prepare_output(path: str | os.PathLike) -> Path:
