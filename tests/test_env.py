@@ -40,14 +40,18 @@ def test_reference_initialized_zero_action_rewards(device):
     for e in range(env.num_envs):
         want = ref.evaluate_times([times[e]], body=e)
         np.testing.assert_allclose(env.sim.body_pos.numpy()[e], want["body_pos"][0], atol=1e-4)
-    pose = []
-    for _ in range(40):
+    pose, pelvis = [], []
+    for _ in range(150):
         _, rewards, dones, extras = env.step(_zeros(env))
         assert torch.isfinite(rewards).all() and not dones.any()
         pose.append(env.terms_t[:, 0].cpu().numpy().copy())
-    pose = np.array(pose)
+        pelvis.append(env.sim.body_pos.numpy()[:, 0, 2].copy())
+    pose, pelvis = np.array(pose), np.array(pelvis)
     assert (pose[0] > 0.9).all(), pose[0]
-    assert (pose[20:].mean(axis=0) < 0.5 * pose[0]).all(), pose[20:].mean(axis=0)
+    # Without a policy every body falls within 2.5 s (PD alone does not balance): the pelvis ends low and
+    # the pose reward of the last half second is a fraction of the first frame's.
+    assert (pelvis[-30:].mean(axis=0) < 0.6 * pelvis[0]).all(), pelvis[-30:].mean(axis=0) / pelvis[0]
+    assert (pose[-30:].mean(axis=0) < 0.5 * pose[0]).all(), pose[-30:].mean(axis=0)
     assert (np.diff(pose[:10], axis=0) < 0.02).all()  # decays from the first frame on (no bounce back up)
     assert set(extras["log"]) == {f"reward/{t}" for t in REWARD_TERMS} | {f"termination/{c}" for c in
                                                                            TERMINATION_CAUSES}

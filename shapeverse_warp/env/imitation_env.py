@@ -154,7 +154,7 @@ class ImitationEnv:
         self.sim = CharacterWorlds(bodies, sim_cfg, control_cfg, device=self.wp_device,
                                    base_subtree_mass=self.base_subtree_mass)
         self.frame_dt = self.sim.frame_dt
-        types = self.sim._types_np
+        types = self.sim.joint_types_np
         self._setup_actions(types, control_cfg)
         body_count = skeleton.BODY_COUNT
         self.shape_size = 2 * body_count
@@ -229,7 +229,7 @@ class ImitationEnv:
         dev = self.wp_device
         f32 = np.float32
         self.bodies = bodies
-        self.reference = ReferenceMotion(self.clip, bodies, device=dev, joint_types=self.sim._types_np)
+        self.reference = ReferenceMotion(self.clip, bodies, device=dev, joint_types=self.sim.joint_types_np)
         self.theta_np = theta_of(bodies.betas, self.base_betas, self.reward_cfg)
         self._theta = wp.array(self.theta_np, dtype=float, device=dev)
         self._subtree_mass = wp.array(bodies.subtree_mass.astype(f32), dtype=float, device=dev)
@@ -296,7 +296,7 @@ class ImitationEnv:
         wp.launch(ki.reference_targets_kernel, dim=(n, skeleton.BODY_COUNT),
                   inputs=[self.sim.joint_type, self.sim.joint_axis, self.ref_next.joint_q, self.ref_next.joint_ang_vel],
                   outputs=[self.sim.ref_joint_q, self.sim.ref_joint_angle, self.sim.ref_joint_vel], device=dev)
-        self.sim._substeps()
+        self.sim.launch_substeps()
         wp.launch(ki.advance_time_kernel, dim=n, inputs=[self.frame_dt, self.ref_time],
                   outputs=[self.ref_time, self.episode_length], device=dev)
         self.sim.read_state()
@@ -395,7 +395,7 @@ class ImitationEnv:
         self.ref_time.assign(state["ref_time"])
         self.episode_length.assign(state["episode_length"])
         self.step_counter.assign(state["step_counter"])
-        self.sim._newton.eval_fk(self.sim.model, self.sim.state.joint_q, self.sim.state.joint_qd, self.sim.state)
+        self.sim.refresh_kinematics()
         self.sim.read_state()
         self._evaluate_next()
         self._launch_observation(self.obs)

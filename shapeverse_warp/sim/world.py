@@ -204,7 +204,7 @@ class CharacterWorlds:
         body_count: bodies per character B (22).
         model, solver, control: the Newton objects.
         state: current ``newton.State`` (the loop swaps two states; always read this attribute).
-        joint_type: per-body joint type as simulated (Warp int array, (B,)).
+        joint_type, joint_types_np: per-body joint type as simulated (Warp int array and NumPy copy, (B,)).
         ref_joint_q: PD reference local rotations (x, y, z, w), shape (N, B) — written by the env.
         ref_joint_angle: PD reference hinge angles [rad], shape (N, B).
         ref_joint_vel: reference joint angular velocities the damping tracks [rad/s] (parent frame; hinges
@@ -238,7 +238,7 @@ class CharacterWorlds:
         self.frame_dt = 1.0 / self.cfg.fps
         self.sim_dt = self.frame_dt / self.cfg.substeps
         self._newton = newton
-        self._types_np = joint_types(self.cfg.revolute_as_spherical)
+        self.joint_types_np = joint_types(self.cfg.revolute_as_spherical)
         self._axes_np = joint_axes()
 
         template = self._build_template(bodies)
@@ -285,7 +285,7 @@ class CharacterWorlds:
                 cfg=shape_cfg,
                 label=f"{spec.name}_capsule",
             )
-            jtype = self._types_np[i]
+            jtype = self.joint_types_np[i]
             if jtype == JOINT_FREE:
                 joints.append(b.add_joint_free(link, label=f"{spec.name}_root"))
                 continue
@@ -321,7 +321,7 @@ class CharacterWorlds:
         self.coord_start = wp.array(q_start[:bc].astype(np.int32), dtype=int, device=self.device)
         self.dof_start = wp.array(qd_start[:bc].astype(np.int32), dtype=int, device=self.device)
         self._dof_start_np = qd_start[:bc]
-        self.joint_type = wp.array(self._types_np, dtype=int, device=self.device)
+        self.joint_type = wp.array(self.joint_types_np, dtype=int, device=self.device)
         self.joint_axis = wp.array(self._axes_np, dtype=wp.vec3, device=self.device)
         shape_body = model.shape_body.numpy()
         self._shape_index = np.full((n, bc), -1, dtype=np.int64)
@@ -431,7 +431,7 @@ class CharacterWorlds:
         if self.control_cfg.damping_in_solver:
             for i in range(1, bc):
                 start = self._dof_start_np[i]
-                width = 3 if self._types_np[i] == JOINT_SPHERICAL else 1
+                width = 3 if self.joint_types_np[i] == JOINT_SPHERICAL else 1
                 damping[:, start : start + width] = kd[:, i : i + 1]
         model.joint_damping.assign(damping.reshape(-1).astype(np.float32))
 
@@ -525,7 +525,8 @@ class CharacterWorlds:
             device=self.device,
         )
 
-    def _substeps(self):
+    def launch_substeps(self):
+        """Launch one policy frame's substeps (PD, solver step, root hold); capturable in a graph."""
         for _ in range(self.cfg.substeps):
             self._pd()
             self.solver.step(self.state, self._state_next, self.control, None, self.sim_dt)
@@ -545,24 +546,19 @@ class CharacterWorlds:
         if self.cfg.use_graph and self.cfg.substeps % 2 == 0 and self._graph_supported():
             if self._graph is None:
                 with wp.ScopedCapture(device=self.device) as capture:
-                    self._substeps()
+                    self.launch_substeps()
                 self._graph = capture.graph
             wp.capture_launch(self._graph)
         else:
-            self._substeps()
+            self.launch_substeps()
 
     def _graph_supported(self) -> bool:
-        if self.cfg.solver == "mujoco_c":
-            return False
-        return self.device.is_cuda or self.device.is_cpu
+        # MuJoCo C runs on the host outside Warp: nothing to capture.
+        return self.cfg.solver != "mujoco_c"
 
-    def capture_step_graph(self, extra=None):
-        """Capture one policy frame plus ``extra()`` (more launches, e.g. observations) into a graph."""
-        with wp.ScopedCapture(device=self.device) as capture:
-            self._substeps()
-            if extra is not None:
-                extra()
-        return capture.graph
+    def refresh_kinematics(self):
+        """Recompute body poses and velocities from the current joint coordinates (after writing them)."""
+        self._newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
 
     # ------------------------------------------------------------------ read-back for checks
 
