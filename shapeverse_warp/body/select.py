@@ -8,6 +8,8 @@ unless one is given; otherwise ``neutral``.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from shapeverse_warp.body.character import BodyBatch
@@ -97,9 +99,13 @@ def resolve_bodies(specs: list) -> BodyBatch:
         if len(b) < 2:
             raise BodyError(f"bodies[{i}].betas: {b} has {len(b)} values; at least 2 are needed")
         betas[i, : len(b)] = b
-    return default_shape_space().bodies_from_betas(
-        betas, gender=[g for _, g, _ in resolved], names=[n for _, _, n in resolved]
-    )
+    try:
+        return default_shape_space().bodies_from_betas(
+            betas, gender=[g for _, g, _ in resolved], names=[n for _, _, n in resolved]
+        )
+    except BodyError as exc:
+        # The shape space names rows of the stacked array ("betas[i][k]"); name the spec instead.
+        raise BodyError(re.sub(r"^betas\[(\d+)\]\[(\d+)\]", r"bodies[\1].betas[\2]", str(exc))) from None
 
 
 def bodies_from_args(args) -> BodyBatch:
