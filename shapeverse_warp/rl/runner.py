@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import os
+import pickle
 import random
 import tempfile
 import time
@@ -92,7 +93,12 @@ def _read_checkpoint(path: Path, device: torch.device | str) -> dict:
     try:
         data = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # torch raises many types for unreadable files
-        raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: {exc})") from exc
+        if isinstance(exc, pickle.UnpicklingError):
+            # torch's text suggests weights_only=False, which is wrong advice for a file that is not ours.
+            detail = "not a PyTorch checkpoint of tensors and plain values"
+        else:
+            detail = (str(exc).strip().splitlines() or [""])[0][:200] + "; truncated or corrupt file?"
+        raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: {detail})") from exc
     if not isinstance(data, dict) or "model" not in data or "num_obs" not in data:
         raise CheckpointError(f"{path}: not a shapeverse_warp PPO checkpoint (missing 'model'/'num_obs')")
     return data
