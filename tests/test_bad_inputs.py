@@ -364,12 +364,12 @@ def body(tmp, *args_and_expect):
 
 @case
 def betas_nan(tmp):
-    return body(tmp, "--betas", "nan,0", ["betas[0][0]", "nan", "not finite"])
+    return body(tmp, "--betas", "nan,0", ["betas[0]: nan", "not finite"])
 
 
 @case
 def betas_inf(tmp):
-    return body(tmp, "--betas=0.5,-inf", ["betas[0][1]", "-inf", "not finite"])
+    return body(tmp, "--betas=0.5,-inf", ["betas[1]: -inf", "not finite"])
 
 
 @case
@@ -384,7 +384,7 @@ def betas_too_long(tmp):
 
 @case
 def betas_out_of_range(tmp):
-    return body(tmp, "--betas", "4.5,0", ["betas[0][0]", "4.5", "outside the supported range"])
+    return body(tmp, "--betas", "4.5,0", ["betas[0]: 4.5", "outside the supported range"])
 
 
 @case
@@ -421,7 +421,7 @@ def preset_unknown(tmp):
 def retarget_with_bad_body(tmp):
     out_json, out_usd = tmp / "out" / "walk.json", tmp / "out" / "walk.usda"
     return Case(["motion", "retarget", "--motion", "walk", "--betas", "0,3.5", "--json", str(out_json),
-                 "--usd", str(out_usd)], ["betas[0][1]", "3.5", "outside"], outputs=[out_json, out_usd])
+                 "--usd", str(out_usd)], ["betas[1]: 3.5", "outside"], outputs=[out_json, out_usd])
 
 
 @case
@@ -509,7 +509,7 @@ def config_zero_iterations(tmp):
 
 @case
 def config_bad_body_in_population(tmp):
-    return train(tmp, ["body.bodies=[base,{betas:[0.0,7.0]}]"], ["betas[1][1]", "7", "outside"])
+    return train(tmp, ["body.bodies=[base,{betas:[0.0,7.0]}]"], ["bodies[1].betas[1]: 7", "outside"])
 
 
 @case
@@ -567,7 +567,19 @@ def checkpoint_not_a_checkpoint(tmp):
     path.write_bytes(b"\x80\x02 definitely not a torch file")
     run_dir = tmp / "eval"
     return Case([f"checkpoint={path}", f"hydra.run.dir={run_dir}", "train.device=cpu"],
-                ["model_9.pt", "cannot read checkpoint"], entry="evaluate", outputs=[run_dir / "rollout.usdc"])
+                ["model_9.pt", "cannot read checkpoint", "not a PyTorch checkpoint"], entry="evaluate",
+                outputs=[run_dir / "rollout.usdc"])
+
+
+@case
+def checkpoint_truncated(tmp):
+    complete = _save_checkpoint(tmp / "ckpt" / "model_3.pt", num_obs=17, num_actions=_action_count())
+    path = tmp / "ckpt" / "model_4.pt"
+    path.write_bytes(complete.read_bytes()[:5000])
+    run_dir = tmp / "eval"
+    return Case([f"checkpoint={path}", f"hydra.run.dir={run_dir}", "train.device=cpu"],
+                ["model_4.pt", "cannot read checkpoint", "truncated"], entry="evaluate",
+                outputs=[run_dir / "rollout.usdc"])
 
 
 @case
