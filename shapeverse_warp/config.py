@@ -6,20 +6,28 @@ experiment files (``conf/experiment/*.yaml``, ``# @package _global_``) override 
 in hydra's ConfigStore as ``<group>/schema`` and are the base of each group's default file, so unknown
 keys and wrong types fail at composition with hydra's error naming the key.
 
-Each schema mirrors the runtime settings class of its module (field for field; a test checks it).
+The sim, control, reward, env and ppo schemas are generated from the runtime settings classes
+(:func:`schema_of`), so a default lives in one place.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import logging
 import re
+import types
+import typing
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from shapeverse_warp.env.imitation_env import EnvConfig, RewardConfig
 from shapeverse_warp.errors import ConfigError
+from shapeverse_warp.rl.ppo import PPOConfig
+from shapeverse_warp.sim.world import ControlConfig, SimConfig
 
 
 @dataclass
@@ -38,82 +46,43 @@ class MotionSchema:
     clip: str = "walk"
 
 
-@dataclass
-class SimSchema:
-    fps: float = 60.0
-    substeps: int = 4
-    solver: str = "mujoco_warp"
-    iterations: int = 20
-    ls_iterations: int = 10
-    integrator: str = "implicitfast"
-    cone: str = "pyramidal"
-    friction: float = 1.0
-    armature: float = 0.02
-    self_collision: bool = True
-    revolute_as_spherical: bool = False
-    nconmax: int | None = None
-    njmax: int | None = None
-    use_graph: bool = True
+def _omegaconf_type(annotation):
+    """The OmegaConf-compatible type of a runtime settings field (tuples become lists, ``X | None``
+    becomes ``Optional[X]``)."""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (types.UnionType, typing.Union) and type(None) in args:
+        inner = [a for a in args if a is not type(None)]
+        return Optional[_omegaconf_type(inner[0])]  # noqa: UP045 (OmegaConf needs typing.Optional)
+    if annotation is tuple or origin is tuple:
+        return list[float]
+    if annotation is dict or origin is dict:
+        return dict[str, Any]
+    return annotation
 
 
-@dataclass
-class ControlSchema:
-    gains: dict[str, list[float]] | None = None
-    scale_with_subtree_mass: bool = True
-    damping_in_solver: bool = True
-    action_scale: float = 0.5
-    action_clip: float = 1.0
+def schema_of(runtime_cls, name: str):
+    """A structured-config schema mirroring a runtime settings dataclass field for field, defaults
+    included, so the two can never disagree."""
+    hints = typing.get_type_hints(runtime_cls)
+    specs = []
+    for f in dataclasses.fields(runtime_cls):
+        value = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if isinstance(value, tuple):
+            value = list(value)
+        if isinstance(value, (list, dict)):
+            default = field(default_factory=lambda v=value: copy.deepcopy(v))
+        else:
+            default = field(default=value)
+        specs.append((f.name, _omegaconf_type(hints[f.name]), default))
+    return dataclasses.make_dataclass(name, specs)
 
 
-@dataclass
-class RewardSchema:
-    weights: list[float] = field(default_factory=lambda: [0.65, 0.1, 0.15, 0.1])
-    scales: list[float] = field(default_factory=lambda: [2.0, 0.1, 40.0, 10.0])
-    energy_k: float = 1.0e-9
-    theta_scale: float = 0.1
-    theta_max: float = 0.5
-
-
-@dataclass
-class EnvSchema:
-    num_envs: int = 8
-    max_episode_length: int = 300
-    early_termination: bool = True
-    pelvis_fraction: float = 0.3
-    head_fraction: float = 0.5
-    contact_height: float = 0.005
-    tracking_threshold: float = 0.25
-    velocity_bound: float = 50.0
-    random_start: bool = True
-    seed: int = 0
-    use_graph: bool = True
-
-
-@dataclass
-class PPOSchema:
-    num_steps_per_env: int = 24
-    num_learning_epochs: int = 5
-    num_mini_batches: int = 4
-    learning_rate: float = 3e-4
-    schedule: str = "adaptive"
-    desired_kl: float = 0.01
-    min_learning_rate: float = 1e-5
-    max_learning_rate: float = 1e-2
-    gamma: float = 0.99
-    lam: float = 0.95
-    clip_param: float = 0.2
-    use_clipped_value_loss: bool = True
-    value_loss_coef: float = 1.0
-    entropy_coef: float = 0.0
-    max_grad_norm: float = 1.0
-    advantage_normalization: str = "batch"
-    bootstrap_time_outs: bool = True
-    init_noise_std: float = 0.3
-    actor_hidden_dims: list[int] = field(default_factory=lambda: [512, 256, 128])
-    critic_hidden_dims: list[int] = field(default_factory=lambda: [512, 256, 128])
-    activation: str = "elu"
-    normalize_observations: bool = True
-    obs_clip: float = 5.0
+SimSchema = schema_of(SimConfig, "SimSchema")
+ControlSchema = schema_of(ControlConfig, "ControlSchema")
+RewardSchema = schema_of(RewardConfig, "RewardSchema")
+EnvSchema = schema_of(EnvConfig, "EnvSchema")
+PPOSchema = schema_of(PPOConfig, "PPOSchema")
 
 
 @dataclass

@@ -1,6 +1,11 @@
 defaults:
   - schema
   - _self_
+# Humanoid imitation: small, slowly adapting exploration (σ = 0.1 on actions in [-1, 1], i.e. 0.05 rad of
+# PD-target noise with control.action_scale 0.5) and a fixed learning rate, as imitation controllers such
+# as PHC use. The adaptive-KL schedule drove the rate to its floor within one iteration here: 51 action
+# dimensions make even small Adam steps exceed a KL of 0.01.
 num_steps_per_env: 24
-learning_rate: 3.0e-4
-init_noise_std: 0.3
+init_noise_std: 0.1
+schedule: fixed
+learning_rate: 5.0e-5

@@ -15,7 +15,7 @@ retargeting kernel) on the simulation device; torch sees zero-copy views of the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -97,7 +97,6 @@ class EnvConfig:
     random_start: bool = True
     seed: int = 0
     use_graph: bool = True
-    extra: dict = field(default_factory=dict)
 
 
 def shape_state(bodies: BodyBatch, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
