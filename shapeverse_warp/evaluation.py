@@ -95,6 +95,24 @@ def rollout_policy(env, policy, frame_count: int) -> Rollout:
     )
 
 
+def reference_rollout(env, body: int, seconds: float) -> Rollout:
+    """The retargeted reference clip of one body as a continuous Rollout (no resets), for the report's
+    reference curves: local rotations included. No contact flags: a kinematic clip hovers or dips a little
+    where a simulated foot would rest, so the analysis falls back to foot height with hysteresis."""
+    frame_count = max(2, int(round(seconds / env.frame_dt)))
+    times = np.arange(frame_count) * env.frame_dt
+    ref = env.reference.evaluate_times(times, body=body)
+    one = env.bodies.select([body])
+
+    def one_character(x):
+        return x[:, None]
+
+    pos, quat = one_character(ref["body_pos"]), one_character(ref["body_quat"])
+    return Rollout(fps=1.0 / env.frame_dt, bodies=one, body_pos=pos, body_quat=quat,
+                   clip_name=str(env.clip.name), joint_q=one_character(ref["joint_q"]),
+                   joint_velocity=one_character(ref["joint_ang_vel"]))
+
+
 def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview and report into ``out_dir``."""
     from shapeverse_warp.rl.runner import load_policy, resolve_checkpoint
@@ -128,7 +146,11 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     if cfg.export.report:
         from shapeverse_warp.analysis.report import write_report
 
-        outputs["report"] = str(write_report(out_dir, rollout, skip_seconds=cfg.export.settle_seconds))
+        names = list(env.bodies.names)
+        base = names.index("base") if "base" in names else 0
+        reference = reference_rollout(env, base, max(cfg.export.seconds, 4.0 * env.reference.duration))
+        outputs["report"] = str(write_report(out_dir, rollout, reference_rollout=reference,
+                                             skip_seconds=cfg.export.settle_seconds))
     success = (~rollout.done[-1]).tolist()
     log.info("evaluation of %s: success per body %s; outputs %s", checkpoint,
              dict(zip(env.bodies.names, success)), outputs)
