@@ -24,7 +24,8 @@ def main(cfg) -> None:
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     checkpoint = guarded(run_training, cfg, run_dir)
-    print(f"training finished: {checkpoint}")
+    if checkpoint is not None:
+        print(f"training finished: {checkpoint}")
 
 
 if __name__ == "__main__":

@@ -63,8 +63,9 @@ def _resume_target(cfg: DictConfig, run_dir: Path) -> Path | None:
     return path
 
 
-def run_training(cfg: DictConfig, run_dir: Path) -> Path:
-    """Train as configured, in ``run_dir``; returns the final checkpoint path."""
+def run_training(cfg: DictConfig, run_dir: Path) -> Path | None:
+    """Train as configured, in ``run_dir``; returns the final checkpoint path (None on ranks other than 0
+    of a distributed run)."""
     from shapeverse_warp.rl.runner import OnPolicyRunner
 
     if cfg.train.max_iterations < 1:
@@ -96,13 +97,15 @@ def run_training(cfg: DictConfig, run_dir: Path) -> Path:
         runner.learn(remaining, save_interval=int(cfg.train.save_interval))
     from shapeverse_warp.rl.runner import resolve_checkpoint
 
-    checkpoint = resolve_checkpoint(run_dir / "checkpoints")
     if distributed is not None:
         from shapeverse_warp.rl.distributed import shutdown_distributed
 
+        # Rank 0 alone writes checkpoints, logs and the evaluation; the others wait for its last save.
+        distributed.barrier()
         shutdown_distributed()
         if rank != 0:
-            return checkpoint
+            return None
+    checkpoint = resolve_checkpoint(run_dir / "checkpoints")
     if cfg.train.evaluate_at_end:
         from shapeverse_warp.evaluation import run_evaluation
 

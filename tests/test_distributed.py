@@ -93,3 +93,23 @@ def test_two_ranks_stay_identical_and_resume_on_one(tmp_path):
 
 if __name__ == "__main__":
     worker(Path(sys.argv[1]))
+
+
+def test_torchrun_main_job_two_ranks(tmp_path):
+    """`torchrun --nproc_per_node=2 train.py ... train.distributed=true` on the CPU (gloo): both ranks train,
+    rank 0 alone writes the checkpoints and the log, and the checkpoint records two ranks."""
+    root = Path(__file__).resolve().parents[1]
+    run_dir = tmp_path / "ddp"
+    result = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "train.py", "+experiment=population",
+         "train.distributed=true", "train.device=cpu", "train.num_envs=2", "train.max_iterations=2",
+         "ppo.num_steps_per_env=8", "train.evaluate_at_end=false", "train.progress_bar=false",
+         f"hydra.run.dir={run_dir}"],
+        cwd=root, capture_output=True, text=True, timeout=900,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.count("training finished") == 1
+    rows = (run_dir / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["1", "2"]
+    checkpoint = torch.load(run_dir / "checkpoints" / "model_2.pt", weights_only=True)
+    assert checkpoint["world_size"] == 2
