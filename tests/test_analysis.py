@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from shapeverse_warp.analysis import gait, metrics
-from shapeverse_warp.analysis._common import AnalysisError, quat_rotate
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS, body_index, rest_directions
+from shapeverse_warp.errors import AnalysisError
 from shapeverse_warp.io.rollout import Rollout
+from shapeverse_warp.kernels.reference.math import quat_rotate
 
 # Bone length along the body's rest direction [m] and capsule radius [m], adult of ~1.75 m.
 BONE = {

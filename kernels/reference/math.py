@@ -101,6 +101,17 @@ def quat_from_axis_angle(axis, angle):
     return np.concatenate([axis * np.sin(0.5 * angle), np.broadcast_to(np.cos(0.5 * angle), angle.shape)], -1)
 
 
+def quat_z_to(axis):
+    """Shortest rotation taking +Z onto each unit vector ``axis`` (..., 3), as x, y, z, w (host helper)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    z = np.zeros_like(axis)
+    z[..., 2] = 1.0
+    dot = axis[..., 2]
+    q = np.concatenate((np.cross(z, axis), (1.0 + dot)[..., None]), axis=-1)
+    q[dot < -1.0 + 1e-9] = (1.0, 0.0, 0.0, 0.0)  # opposite: 180 degrees about X
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
 def quat_slerp(a, b, t):
     """Spherical linear interpolation along the shorter arc; ``t`` broadcasts over leading axes."""
     a = np.asarray(a, dtype=np.float64)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.errors import AnalysisError  # noqa: F401 (re-exported)
+from shapeverse_warp.errors import AnalysisError
+from shapeverse_warp.io.atomic import atomic_output
+from shapeverse_warp.kernels.reference.math import quat_twist_angle  # noqa: F401 (re-exported)
 
 GRAVITY = 9.81
 """Standard gravity [m/s^2] used by the cost of transport."""
@@ -16,25 +16,12 @@ GRAVITY = 9.81
 
 
 
-def quat_rotate(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    """Rotate vectors by unit quaternions (x, y, z, w); shapes broadcast, last axes 4 and 3."""
-    q = np.asarray(quat, dtype=np.float64)
-    v = np.asarray(vec, dtype=np.float64)
-    u = q[..., :3]
-    w = q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
 def hinge_angle(quat: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """Signed rotation angle [rad] of quaternions (x, y, z, w) about a unit axis, in (-pi, pi].
+    """Signed rotation angle [rad] of quaternions (x, y, z, w) about a unit axis, in [-pi, pi].
 
     Exact for rotations about ``axis``; for others it is the twist component about ``axis``.
     """
-    q = np.asarray(quat, dtype=np.float64)
-    s = q[..., :3] @ np.asarray(axis, dtype=np.float64)
-    angle = 2.0 * np.arctan2(s, q[..., 3])
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+    return quat_twist_angle(np.asarray(quat, dtype=np.float64), np.asarray(axis, dtype=np.float64))
 
 
 def alive_mask(done: np.ndarray | None, frame_count: int, character_count: int) -> np.ndarray:
@@ -51,21 +38,10 @@ def alive_mask(done: np.ndarray | None, frame_count: int, character_count: int) 
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder, then rename.
-
-    The temporary file is created with ``open(..., "xb")`` so it gets the usual permissions (umask).
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``data`` to ``path`` through a temporary file in the same folder, then rename."""
+    with atomic_output(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
 
 
 def atomic_write_text(path: Path, text: str) -> Path:

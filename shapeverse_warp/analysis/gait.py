@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shapeverse_warp.analysis._common import AnalysisError, alive_mask, check_array, hinge_angle, quat_rotate
+from shapeverse_warp.analysis._common import AnalysisError, alive_mask, check_array, hinge_angle
 from shapeverse_warp.body.skeleton import FOOT_BODIES, body_index
+from shapeverse_warp.kernels.reference.math import quat_rotate
 
 CYCLE_SAMPLES = 101
 """Points per normalized gait cycle (0, 1, ..., 100 % of the cycle)."""

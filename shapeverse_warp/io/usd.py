@@ -33,6 +33,7 @@ import numpy as np
 from shapeverse_warp.body.skeleton import BODY_NAMES
 from shapeverse_warp.io.atomic import ExportError, atomic_output, prepare_output
 from shapeverse_warp.io.rollout import Rollout
+from shapeverse_warp.kernels.reference.math import quat_mul, quat_rotate, quat_z_to
 
 NAMESPACE = "shapeverse"
 """Namespace of every custom attribute the exporter writes."""
@@ -59,44 +60,6 @@ CHARACTER_COLORS: tuple[tuple[float, float, float], ...] = (
 
 _AXES = ("X", "Y", "Z")
 _ALIGNED_TOL = 1e-6
-
-
-# ----------------------------------------------------------------------------------------------------
-# Quaternion helpers (x, y, z, w), vectorised over leading dimensions.
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of x, y, z, w quaternions, broadcast over leading dimensions."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        (
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        axis=-1,
-    )
-
-
-def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors v (..., 3) by unit quaternions q (..., 4, x, y, z, w)."""
-    u = q[..., :3]
-    w = q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def _quat_from_z(axis: np.ndarray) -> np.ndarray:
-    """Shortest rotation taking +Z to each unit vector in ``axis`` (..., 3), as x, y, z, w."""
-    z = np.zeros_like(axis)
-    z[..., 2] = 1.0
-    dot = axis[..., 2]
-    q = np.concatenate((np.cross(z, axis), (1.0 + dot)[..., None]), axis=-1)
-    opposite = dot < -1.0 + 1e-9
-    q[opposite] = (1.0, 0.0, 0.0, 0.0)  # 180 degrees about X
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -140,7 +103,7 @@ def capsule_local_frames(capsule_axis: np.ndarray) -> tuple[list[list[str]], np.
     axis = axis / norm
     principal = np.argmax(np.abs(axis), axis=-1)
     aligned = np.take_along_axis(np.abs(axis), principal[..., None], axis=-1)[..., 0] >= 1.0 - _ALIGNED_TOL
-    local_quat = _quat_from_z(axis)
+    local_quat = quat_z_to(axis)
     local_quat[aligned] = (0.0, 0.0, 0.0, 1.0)
     tokens = [
         [_AXES[principal[n, b]] if aligned[n, b] else "Z" for b in range(axis.shape[1])]
@@ -165,10 +128,10 @@ def capsule_world_frames(
     """
     q = np.asarray(body_quat, dtype=np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    pos = np.asarray(body_pos, dtype=np.float64) + _quat_rotate(
+    pos = np.asarray(body_pos, dtype=np.float64) + quat_rotate(
         q, np.asarray(capsule_center, dtype=np.float64)
     )
-    return pos, _quat_mul(q, local_quat)
+    return pos, quat_mul(q, local_quat)
 
 
 @dataclass
@@ -200,10 +163,10 @@ def _segments(bodies, pos, quat) -> np.ndarray:
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     axis = np.asarray(bodies.capsule_axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
-    center = np.asarray(pos, dtype=np.float64) + _quat_rotate(
+    center = np.asarray(pos, dtype=np.float64) + quat_rotate(
         q, np.asarray(bodies.capsule_center, np.float64)
     )
-    half = _quat_rotate(q, axis) * np.asarray(bodies.capsule_half_length, np.float64)[..., None]
+    half = quat_rotate(q, axis) * np.asarray(bodies.capsule_half_length, np.float64)[..., None]
     return np.stack((center - half, center + half), axis=-2)
 
 

@@ -36,7 +36,7 @@ from shapeverse_warp.body.skeleton import (
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.kernels import sim_state
-from shapeverse_warp.kernels.reference.math import quat_from_axis_angle
+from shapeverse_warp.kernels.reference.math import quat_z_to
 
 
 @dataclass
@@ -125,18 +125,6 @@ class ControlConfig:
                     raise ConfigError(f"control.gains.{name}: expected [kp, kd, torque_limit] >= 0, got {value}")
                 gains[name] = tuple(float(v) for v in value)
         return gains
-
-
-def _quat_z_to(axis: np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w) rotating +Z onto unit ``axis``; shape (..., 4)."""
-    axis = np.asarray(axis, dtype=np.float64)
-    z = np.array([0.0, 0.0, 1.0])
-    cross = np.cross(z, axis)
-    s = np.linalg.norm(cross, axis=-1)
-    c = axis[..., 2]
-    angle = np.arctan2(s, c)
-    rot_axis = np.where(s[..., None] > 1e-9, cross / np.maximum(s, 1e-12)[..., None], np.array([1.0, 0.0, 0.0]))
-    return quat_from_axis_angle(rot_axis, angle)
 
 
 def _segment_distance(p0, p1, q0, q1) -> float:
@@ -276,7 +264,7 @@ class CharacterWorlds:
                 label=spec.name,
             )
             links.append(link)
-            q_axis = _quat_z_to(first.capsule_axis[0, i])
+            q_axis = quat_z_to(first.capsule_axis[0, i])
             b.add_shape_capsule(
                 link,
                 xform=wp.transform(wp.vec3(*first.capsule_center[0, i].tolist()), wp.quat(*q_axis.tolist())),
@@ -396,7 +384,7 @@ class CharacterWorlds:
 
         shape_xf = model.shape_transform.numpy()
         shape_scale = model.shape_scale.numpy()
-        q_axis = _quat_z_to(bodies.capsule_axis)
+        q_axis = quat_z_to(bodies.capsule_axis)
         idx = self._shape_index
         shape_xf[idx, :3] = bodies.capsule_center
         shape_xf[idx, 3:] = q_axis
