@@ -3,9 +3,8 @@
 Targets: spherical joints ``q_target = exp(Δ) * q_ref`` (Δ an axis-angle offset [rad] in the parent frame);
 revolute joints ``θ_target = θ_ref + Δ`` (Δ scalar [rad] about the hinge axis).
 
-Torque: ``τ = kp · e − kd · ω`` (``pd_torque_kernel``) or ``τ = kp · e + kd · (ω_ref − ω)``
-(``pd_torque_tracking_kernel``, damping toward the reference velocity: without it the joint lags a moving
-reference by about ``kd/kp · ω_ref``, 0.1 s times the joint speed with the anchor gains), where, for
+Torque: ``τ = kp · e + kd · (ω_ref − ω)`` (damping toward the reference joint velocity: without it the joint
+lags a moving reference by about ``kd/kp · ω_ref``, 0.1 s times the joint speed with the anchor gains), where, for
 spherical joints, ``e`` is the rotation vector of
 ``q_target · q⁻¹`` (parent frame) and ``ω`` the joint angular velocity in the parent frame (Newton's ball
 ``joint_qd`` convention); revolute joints use the scalar angle error. The spring part is limited per
@@ -118,35 +117,6 @@ def pd_torque_kernel(
     joint_qd: wp.array(dtype=float),
     ref_joint_q: wp.array2d(dtype=wp.quat),
     ref_joint_angle: wp.array2d(dtype=float),
-    action: wp.array2d(dtype=wp.vec3),
-    # Out:
-    joint_f_out: wp.array(dtype=float),
-    torque_out: wp.array2d(dtype=wp.vec3),
-):
-    """PD toward the target pose with damping toward zero velocity."""
-    world, body = wp.tid()
-    pd_joint_torque(world, body, joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
-                    damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, wp.vec3(0.0), action,
-                    joint_f_out, torque_out)
-
-
-@wp.kernel
-def pd_torque_tracking_kernel(
-    # Model:
-    joint_type: wp.array(dtype=int),
-    coord_start: wp.array(dtype=int),
-    dof_start: wp.array(dtype=int),
-    coord_count: int,
-    dof_count: int,
-    kp: wp.array2d(dtype=float),
-    kd: wp.array2d(dtype=float),
-    torque_limit: wp.array2d(dtype=float),
-    damping_in_solver: int,
-    # State in:
-    joint_q: wp.array(dtype=float),
-    joint_qd: wp.array(dtype=float),
-    ref_joint_q: wp.array2d(dtype=wp.quat),
-    ref_joint_angle: wp.array2d(dtype=float),
     ref_joint_vel: wp.array2d(dtype=wp.vec3),
     action: wp.array2d(dtype=wp.vec3),
     # Out:
@@ -154,7 +124,7 @@ def pd_torque_tracking_kernel(
     torque_out: wp.array2d(dtype=wp.vec3),
 ):
     """PD toward the target pose with damping toward the reference joint velocity ``ref_joint_vel``
-    (N, B) [rad/s]: ``τ = kp·e + kd·(ω_ref − ω)``. With ``ref_joint_vel = 0`` equals ``pd_torque_kernel``."""
+    (N, B) [rad/s]: ``τ = kp·e + kd·(ω_ref − ω)`` (zero ``ref_joint_vel``: plain PD, damping toward rest)."""
     world, body = wp.tid()
     pd_joint_torque(world, body, joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
                     damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, ref_joint_vel[world, body],

@@ -45,7 +45,9 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
     joint_f = wp.array(np.full(world_count * dc, np.nan, np.float32), dtype=float)
     torque = wp.array(np.full((world_count, BODY_COUNT, 3), np.nan, np.float32), dtype=wp.vec3)
     f32 = np.float32
-    ref_vel = rng.normal(scale=2.0, size=(world_count, BODY_COUNT, 3)) if tracking else None
+    ref_vel = rng.normal(scale=2.0, size=(world_count, BODY_COUNT, 3))
+    if not tracking:
+        ref_vel[:] = 0.0
     inputs = [
         wp.array(types, dtype=int), wp.array(cs, dtype=int), wp.array(ds, dtype=int), cc, dc,
         wp.array(kp.astype(f32), dtype=float), wp.array(kd.astype(f32), dtype=float),
@@ -53,11 +55,9 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
         wp.array(joint_q.astype(f32), dtype=float), wp.array(joint_qd.astype(f32), dtype=float),
         wp.array(ref_q.astype(f32), dtype=wp.quat), wp.array(ref_angle.astype(f32), dtype=float),
     ]
-    if tracking:
-        inputs.append(wp.array(ref_vel.astype(f32), dtype=wp.vec3))
+    inputs.append(wp.array(ref_vel.astype(f32), dtype=wp.vec3))
     inputs.append(wp.array(action.astype(f32), dtype=wp.vec3))
-    kernel = kpd.pd_torque_tracking_kernel if tracking else kpd.pd_torque_kernel
-    wp.launch(kernel, dim=(world_count, BODY_COUNT), inputs=inputs, outputs=[joint_f, torque])
+    wp.launch(kpd.pd_torque_kernel, dim=(world_count, BODY_COUNT), inputs=inputs, outputs=[joint_f, torque])
     want_f, want_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
                                      ref_q, ref_angle, action, ref_vel)
     got_f, got_tau = joint_f.numpy(), torque.numpy()
@@ -106,12 +106,13 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
     ref_q = wp.array(np.array([[[0.0, 0.0, 0.0, 1.0]]], np.float32), dtype=wp.quat)
     ref_angle = wp.array([[theta_target - 0.1]], **one)
     action = wp.array(np.array([[[0.1, 0.0, 0.0]]], np.float32), dtype=wp.vec3)  # target = reference + action
+    ref_vel = wp.zeros((1, 1), dtype=wp.vec3)  # a step target: damping toward rest
     torque = wp.zeros((1, 1), dtype=wp.vec3)
     steps = int(round(duration / dt))
     angle = np.zeros(steps + 1)
     for k in range(steps):
         wp.launch(kpd.pd_torque_kernel, dim=(1, 1),
-                  inputs=[*inputs, state.joint_q, state.joint_qd, ref_q, ref_angle, action],
+                  inputs=[*inputs, state.joint_q, state.joint_qd, ref_q, ref_angle, ref_vel, action],
                   outputs=[control.joint_f, torque])
         solver.step(state, state_next, control, None, dt)
         state, state_next = state_next, state

@@ -9,8 +9,8 @@ JOINT_FREE, JOINT_SPHERICAL, JOINT_REVOLUTE = 0, 1, 2
 
 def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
               damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action, ref_joint_vel=None):
-    """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them (``pd_torque_tracking_kernel``
-    when ``ref_joint_vel`` (N, B, 3) is given)."""
+    """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them; ``ref_joint_vel`` (N, B, 3)
+    defaults to zero (damping toward rest)."""
     world_count, body_count = action.shape[:2]
     joint_f = np.zeros(world_count * dof_count)
     torque = np.zeros((world_count, body_count, 3))

@@ -503,7 +503,7 @@ class CharacterWorlds:
 
     def _pd(self):
         wp.launch(
-            pd_kernels.pd_torque_tracking_kernel,
+            pd_kernels.pd_torque_kernel,
             dim=(self.world_count, self.body_count),
             inputs=[self.joint_type, self.coord_start, self.dof_start, self.coord_count, self.dof_count,
                     self.kp, self.kd, self.torque_limit, int(self.control_cfg.damping_in_solver),
