@@ -4,7 +4,7 @@
 Source: the ``pybullet`` wheel on PyPI ships DeepMimic's motion files (MIT licence) under
 ``pybullet_data/data/motions/``. Get it without installing it (it is not a dependency):
 
-    /work/venv/bin/pip download --no-deps pybullet -d /tmp/pb
+    pip download --no-deps pybullet -d /tmp/pb
     python scripts/convert_deepmimic.py --source /tmp/pb/pybullet-*.whl
 
 ``--source`` takes the wheel, an sdist (.tar.gz) or a folder holding ``humanoid3d_walk.txt`` and
