@@ -4,7 +4,7 @@ defaults:
 device: auto
 # Sizes follow the device: CUDA values first, CPU values second (a few envs, a short run on a 2-core CPU).
 num_envs: ${sv.by_device:${train.device},4096,16}
-max_iterations: ${sv.by_device:${train.device},1500,300}
+max_iterations: ${sv.by_device:${train.device},1500,900}
 save_interval: ${sv.by_device:${train.device},50,10}
 seed: 0
 resume: false

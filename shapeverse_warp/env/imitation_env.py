@@ -371,7 +371,8 @@ class ImitationEnv:
         log = {f"reward/{name}": self.terms_t[:, i].mean() for i, name in enumerate(REWARD_TERMS)}
         for code, name in enumerate(TERMINATION_CAUSES, start=1):
             log[f"termination/{name}"] = (self.cause_t == code).float().mean()
-        extras = {"time_outs": self.time_out_t.bool(), "final_obs": self.final_obs_t, "log": log}
+        extras = {"time_outs": self.time_out_t.bool(), "final_obs": self.final_obs_t, "log": log,
+                  "episode_terms": {"imitation": self.terms_t[:, 4], "energy": self.terms_t[:, 5]}}
         return self.obs_t, self.rewards_t, dones, extras
 
     # ------------------------------------------------------------------ checkpoint state

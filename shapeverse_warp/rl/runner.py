@@ -279,6 +279,9 @@ class OnPolicyRunner:
         self._episode_length = torch.zeros(env.num_envs, device=self.device)
         self._recent_returns: deque[float] = deque(maxlen=100)
         self._recent_lengths: deque[float] = deque(maxlen=100)
+        # Per-episode sums of the env's reward terms (extras["episode_terms"]), e.g. the imitation return.
+        self._episode_term_sums: dict[str, torch.Tensor] = {}
+        self._recent_term_returns: dict[str, deque[float]] = {}
         self._writer = None
         self._metrics: MetricsCSV | None = None
         self._resumed_iteration: int | None = None
@@ -325,6 +328,7 @@ class OnPolicyRunner:
         finished_lengths = torch.zeros_like(finished_returns)
         finished_mask = torch.zeros(cfg.num_steps_per_env, self.env.num_envs, dtype=torch.bool,
                                     device=self.device)
+        finished_terms: dict[str, list[torch.Tensor]] = {}
         for t in range(cfg.num_steps_per_env):
             obs_norm = self._normalize(obs)
             actions, log_probs, mean, std = policy.act(obs_norm)
@@ -342,6 +346,11 @@ class OnPolicyRunner:
             finished_mask[t] = dones
             self._episode_return.masked_fill_(dones, 0.0)
             self._episode_length.masked_fill_(dones, 0.0)
+            for key, value in extras.get("episode_terms", {}).items():
+                sums = self._episode_term_sums.setdefault(key, torch.zeros(self.env.num_envs, device=self.device))
+                sums += value.to(self.device, torch.float32).reshape(-1)
+                finished_terms.setdefault(key, []).append(sums[dones].clone())
+                sums.masked_fill_(dones, 0.0)
             step_rewards += rewards.mean()
 
             stored_rewards = rewards
@@ -367,6 +376,8 @@ class OnPolicyRunner:
                                 normalize_advantages=cfg.advantage_normalization == "batch")
         self._recent_returns.extend(finished_returns[finished_mask].tolist())
         self._recent_lengths.extend(finished_lengths[finished_mask].tolist())
+        for key, chunks in finished_terms.items():
+            self._recent_term_returns.setdefault(key, deque(maxlen=100)).extend(torch.cat(chunks).tolist())
 
         steps = cfg.num_steps_per_env
         log = {f"env/{key}": float(value) / steps for key, value in log_sums.items()}
@@ -407,6 +418,8 @@ class OnPolicyRunner:
                                               else "")
                 row["episode/length_mean"] = (float(np.mean(self._recent_lengths)) if self._recent_lengths
                                               else "")
+                for key, values in self._recent_term_returns.items():
+                    row[f"episode/{key}_return_mean"] = float(np.mean(values)) if values else ""
                 row.update(losses)
                 row["perf/samples_per_s"] = samples_per_iteration / max(iteration_time, 1e-9)
                 row["perf/collect_s"] = collect_time
@@ -451,7 +464,8 @@ class OnPolicyRunner:
             env_state = _to_storable(self.env.state_dict())
         return {"rng": _rng_state(self.device), "env": env_state,
                 "episode_return": self._episode_return.cpu().clone(),
-                "episode_length": self._episode_length.cpu().clone()}
+                "episode_length": self._episode_length.cpu().clone(),
+                "episode_terms": {k: v.cpu().clone() for k, v in self._episode_term_sums.items()}}
 
     def save(self, path: str | Path) -> None:
         """Writes the full training state to ``path`` (atomically, rank 0 only; every rank must call it).
@@ -540,6 +554,8 @@ class OnPolicyRunner:
                 self._obs = self._obs.to(self.device).clone()
                 self._episode_return.copy_(state["episode_return"].to(self.device))
                 self._episode_length.copy_(state["episode_length"].to(self.device))
+                self._episode_term_sums = {k: v.to(self.device).clone()
+                                           for k, v in state.get("episode_terms", {}).items()}
         else:
             seed_everything(self.seed + self.rank)
         return data

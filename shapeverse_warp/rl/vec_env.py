@@ -41,6 +41,9 @@ class VecEnv(Protocol):
                 reached by this step *before* the auto-reset. When present, time-out bootstrapping uses
                 V(final_obs); otherwise V(obs at which the action was taken).
             ``"episode"`` (optional): dict name -> float or 0-d tensor of episode statistics, logged as is.
+            ``"episode_terms"`` (optional): dict name -> float32 (num_envs,) per-step values (e.g. one reward
+                term); the runner sums each over every episode and logs the mean over the last 100 finished
+                episodes as ``episode/<name>_return_mean``, next to ``episode/return_mean``.
 
     Optional methods the runner uses when present:
         ``get_observations() -> obs``: the current observations without stepping.
