@@ -6,7 +6,10 @@
 #
 # Notes for that machine: it has no package index, and an editable install through its own setuptools does
 # not map kernels/ onto shapeverse_warp.kernels, so the script puts the source tree on PYTHONPATH with a
-# symlink instead; hydra's pytest plugin needs a newer antlr4 than the staged one, so it is disabled.
+# symlink instead. hydra 1.3 needs antlr4-python3-runtime 4.9.3, which PyPI has only as an sdist, so the
+# binary-only staging brings 4.13: carry a wheel built here (`pip wheel --no-deps antlr4-python3-runtime==4.9.3
+# -w .whl/antlr`) and `pip install --no-deps --target /tmp/site` it before the train/eval modes; hydra's
+# pytest plugin is disabled for the tests.
 set -u
 cd "$(dirname "$0")/.."
 out=${OUT:-gpu-out}
