@@ -7,9 +7,9 @@
 # Notes for that machine: it has no package index, and an editable install through its own setuptools does
 # not map kernels/ onto shapeverse_warp.kernels, so the script puts the source tree on PYTHONPATH with a
 # symlink instead. hydra 1.3 needs antlr4-python3-runtime 4.9.3, which PyPI has only as an sdist, so the
-# binary-only staging brings 4.13: carry a wheel built here (`pip wheel --no-deps antlr4-python3-runtime==4.9.3
-# -w .whl/antlr`) and `pip install --no-deps --target /tmp/site` it before the train/eval modes; hydra's
-# pytest plugin is disabled for the tests.
+# binary-only staging brings 4.13: build one here (`pip wheel --no-deps antlr4-python3-runtime==4.9.3
+# -w .whl/antlr`) and carry ".whl/antlr" in this call; the script installs it into /tmp/site. hydra's pytest
+# plugin is disabled for the tests either way.
 set -u
 cd "$(dirname "$0")/.."
 out=${OUT:-gpu-out}
@@ -18,6 +18,9 @@ what=${1:-all}
 # shellcheck disable=SC1091
 source /tmp/wh/env.sh
 ln -sfn ../kernels shapeverse_warp/kernels
+if compgen -G ".whl/antlr/antlr4_python3_runtime-4.9.3*.whl" > /dev/null; then
+  pip install -q --no-deps --upgrade --target /tmp/site .whl/antlr/antlr4_python3_runtime-4.9.3*.whl
+fi
 export PYTHONPATH=$PWD:${PYTHONPATH:-}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$out/gpu.txt"
 python -m shapeverse_warp info > "$out/info.txt" 2>&1
