@@ -185,6 +185,8 @@ class ImitationEnv:
         self.ref_now = ReferenceState.allocate(n, dev)
         self.ref_next = ReferenceState.allocate(n, dev)
         self._next_time = wp.zeros(n, dtype=float, device=dev)
+        self._root_pos = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self._root_vel = wp.zeros(n, dtype=wp.vec3, device=dev)
         sim = self.sim
         self._final_copies = []
         for name, src in (("final_body_pos", sim.body_pos), ("final_body_quat", sim.body_quat),
@@ -333,19 +335,16 @@ class ImitationEnv:
 
     # ------------------------------------------------------------------ VecEnv
 
-    def _ensure_buffers(self):
-        if not hasattr(self, "_root_pos"):
-            self._root_pos = wp.zeros(self.num_envs, dtype=wp.vec3, device=self.wp_device)
-            self._root_vel = wp.zeros(self.num_envs, dtype=wp.vec3, device=self.wp_device)
-
     def reset(self) -> torch.Tensor:
         """Reset every env at a random clip phase; returns the observations (a view)."""
-        self._ensure_buffers()
         wp.launch(ki.count_step_kernel, dim=1, inputs=[self.step_counter], device=self.wp_device)
         self._launch_reset(self.all_envs)
         self.sim.read_state()
         self._evaluate_next()
         self._launch_observation(self.obs)
+        streams = self._streams()
+        if streams is not None:
+            streams[0].wait_stream(streams[1])
         return self.obs_t
 
     def get_observations(self) -> torch.Tensor:
@@ -355,10 +354,19 @@ class ImitationEnv:
         return (self.cfg.use_graph and self.sim.cfg.use_graph and self.sim.cfg.substeps % 2 == 0
                 and self.sim.cfg.solver == "mujoco_warp")
 
+    def _streams(self):
+        """(torch's current stream as a Warp stream, Warp's stream) on CUDA; None on the CPU."""
+        if not self.wp_device.is_cuda:
+            return None
+        return wp.stream_from_torch(torch.cuda.current_stream(self.device)), wp.get_stream(self.wp_device)
+
     def step(self, actions: torch.Tensor):
         """One policy frame for every env; returns (obs, rewards, dones, extras) as torch views."""
-        self._ensure_buffers()
         self.actions_t.copy_(actions.reshape(self.num_envs, self.num_actions))
+        streams = self._streams()
+        if streams is not None:
+            # Torch and Warp work on different CUDA streams: order them on the device, without a host sync.
+            streams[1].wait_stream(streams[0])
         if self._graph_ok():
             if self._graph is None:
                 with wp.ScopedCapture(device=self.wp_device) as capture:
@@ -367,6 +375,8 @@ class ImitationEnv:
             wp.capture_launch(self._graph)
         else:
             self._step_launches()
+        if streams is not None:
+            streams[0].wait_stream(streams[1])
         dones = self.done_t.bool()
         log = {f"reward/{name}": self.terms_t[:, i].mean() for i, name in enumerate(REWARD_TERMS)}
         for code, name in enumerate(TERMINATION_CAUSES, start=1):
