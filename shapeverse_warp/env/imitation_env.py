@@ -355,10 +355,15 @@ class ImitationEnv:
                 and self.sim.cfg.solver == "mujoco_warp")
 
     def _streams(self):
-        """(torch's current stream as a Warp stream, Warp's stream) on CUDA; None on the CPU."""
+        """(torch's current stream as a Warp stream, Warp's stream) on CUDA; None on the CPU. Wrapped once
+        per torch stream (registering an external stream is not free)."""
         if not self.wp_device.is_cuda:
             return None
-        return wp.stream_from_torch(torch.cuda.current_stream(self.device)), wp.get_stream(self.wp_device)
+        torch_stream = torch.cuda.current_stream(self.device)
+        if getattr(self, "_stream_pair_key", None) != torch_stream.cuda_stream:
+            self._stream_pair = (wp.stream_from_torch(torch_stream), wp.get_stream(self.wp_device))
+            self._stream_pair_key = torch_stream.cuda_stream
+        return self._stream_pair
 
     def step(self, actions: torch.Tensor):
         """One policy frame for every env; returns (obs, rewards, dones, extras) as torch views."""
