@@ -29,7 +29,8 @@ class Rollout:
         torque: optional joint torques [N m], shape (T, N, B, 3) (hinges use the axis component).
         joint_velocity: optional joint angular velocities [rad/s], shape (T, N, B, 3).
         reward_terms: optional per-frame reward terms, name -> array of shape (T, N).
-        done: optional per-frame termination flag, shape (T, N).
+        done: optional per-frame flag, shape (T, N): the character has terminated (fall, contact, tracking
+            failure or invalid state) at or before this frame; a time limit is not a termination.
     """
 
     fps: float
