@@ -340,6 +340,8 @@ class CharacterWorlds:
 
     def _make_solver(self):
         newton = self._newton
+        # Self-collision of 22 capsules plus the ground needs ~160 contacts per world at worst; MuJoCo-Warp
+        # reports an overflow (and drops contacts) when nconmax/njmax are too small.
         contacts_per_world = self.cfg.nconmax or 192
         common = dict(
             iterations=self.cfg.iterations,
