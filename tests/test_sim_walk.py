@@ -59,8 +59,8 @@ def track_reference_walk(device, preset_names=PRESET_NAMES, seconds=2.0, fps=60.
     return np.stack(errors)
 
 
-@pytest.mark.xfail(strict=False, reason="measured 24-39 cm worst-body error (head, neck, shoulders; periodic with the "
-                   "gait) while a static walk pose is held within ~2 cm; under investigation")
+@pytest.mark.xfail(strict=False, reason="measured 25-29 cm worst-body error (head, neck, shoulders) with roots held, "
+                   "while a static walk pose is held within ~2 cm; open, measurements in docs/SIM.md")
 def test_pd_tracks_the_retargeted_walk_within_3cm(device):
     pytest.importorskip("shapeverse_warp.motion.retarget")
     errors = track_reference_walk(device)
