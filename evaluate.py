@@ -12,9 +12,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 
 from shapeverse_warp.config import register
-from shapeverse_warp.entry import check_run_dir, guarded
+from shapeverse_warp.entry import check_run_dir, guarded, quiet_warp
 from shapeverse_warp.errors import ConfigError
 
+quiet_warp()
 register()
 
 

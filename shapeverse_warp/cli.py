@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import os
 import sys
 
@@ -38,7 +37,6 @@ def _info(args) -> int:
     print("shapeverse_warp", version("shapeverse_warp"))
     for dist in ("warp-lang", "newton", "mujoco", "mujoco-warp", "torch", "usd-core", "anny", "hydra-core"):
         print(f"{dist:12s} {version(dist)}")
-    wp.config.log_level = logging.WARNING  # silence per-module load messages
     wp.init()
     devices = [str(d) for d in wp.get_devices()]
     print("warp devices", ", ".join(devices))
@@ -64,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from shapeverse_warp.entry import quiet_warp
+
+    quiet_warp()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

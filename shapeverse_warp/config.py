@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import logging
 import re
 import types
 import typing
@@ -138,7 +137,9 @@ GROUPS = {
 def _cuda_available() -> bool:
     import warp as wp
 
-    wp.config.log_level = logging.WARNING  # silence per-module load messages
+    from shapeverse_warp.entry import quiet_warp
+
+    quiet_warp()
     wp.init()
     return wp.is_cuda_available()
 

@@ -1,5 +1,6 @@
 """Error handling of the hydra entry points: one clear line and a non-zero exit for bad input."""
 
+import logging
 import os
 import sys
 from pathlib import Path
@@ -47,3 +48,13 @@ def check_run_dir(argv: list[str]) -> None:
         raise NotADirectoryError(f"hydra.run.dir: {path}: {reason}")
     print(f"error: hydra.run.dir: {path}: {reason}", file=sys.stderr)
     sys.exit(2)
+
+
+def quiet_warp() -> None:
+    """Silence Warp's banner and per-module load messages (warnings still show); ``SHAPEVERSE_VERBOSE=1``
+    keeps them."""
+    if os.environ.get("SHAPEVERSE_VERBOSE") == "1":
+        return
+    import warp as wp
+
+    wp.config.log_level = logging.WARNING

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import logging
 
 import numpy as np
 
@@ -106,9 +105,7 @@ def _retarget(args) -> int:
 
     clip = load_motion(args.motion)
     bodies = select.bodies_from_args(args)
-    import warp as wp
 
-    wp.config.log_level = logging.WARNING  # silence per-module load messages
     doc, out = retarget_data(clip, bodies, device=args.device, fps=args.fps, cycles=args.cycles)
     if args.json:
         _write_json(args.json, doc)
