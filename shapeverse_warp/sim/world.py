@@ -53,6 +53,9 @@ class SimConfig:
         cone: friction cone ("pyramidal" or "elliptic").
         friction: ground and body sliding friction coefficient.
         armature: joint armature [kg m^2] added to every actuated DOF.
+        armature_kp_dt2: optional floor on each joint's armature, ``armature_kp_dt2 · kp · dt²`` per world and
+            joint (0 = off). The PD spring is explicit (applied once per substep); on light links a stiff
+            spring then oscillates, and a larger armature damps that mode (docs/SIM.md measures it).
         self_collision: collide non-adjacent bodies of one character.
         revolute_as_spherical: make knees, elbows and toes ball joints.
         nconmax: contacts per world (None: sized from the character).
@@ -69,6 +72,7 @@ class SimConfig:
     cone: str = "pyramidal"
     friction: float = 1.0
     armature: float = 0.02
+    armature_kp_dt2: float = 0.0
     self_collision: bool = True
     revolute_as_spherical: bool = False
     nconmax: int | None = None
@@ -424,6 +428,13 @@ class CharacterWorlds:
                 width = 3 if self.joint_types_np[i] == JOINT_SPHERICAL else 1
                 damping[:, start : start + width] = kd[:, i : i + 1]
         model.joint_damping.assign(damping.reshape(-1).astype(np.float32))
+        armature = model.joint_armature.numpy().reshape(n, self.dof_count)  # root DOFs keep the builder's
+        for i in range(1, bc):
+            start = self._dof_start_np[i]
+            width = 3 if self.joint_types_np[i] == JOINT_SPHERICAL else 1
+            floor = self.cfg.armature_kp_dt2 * kp[:, i : i + 1] * self.sim_dt**2
+            armature[:, start : start + width] = np.maximum(self.cfg.armature, floor)
+        model.joint_armature.assign(armature.reshape(-1).astype(np.float32))
 
         # Initial pose: rest T-pose standing at each body's own pelvis height.
         joint_q = model.joint_q.numpy().reshape(n, self.coord_count)
