@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from bodies import make_bodies
+
 from shapeverse_warp.sim.world import CharacterWorlds, SimConfig
 
 
