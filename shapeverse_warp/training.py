@@ -100,8 +100,8 @@ def run_training(cfg: DictConfig, run_dir: Path) -> Path | None:
     if distributed is not None:
         from shapeverse_warp.rl.distributed import shutdown_distributed
 
-        # Rank 0 alone writes checkpoints, logs and the evaluation; the others wait for its last save.
-        distributed.barrier()
+        # Rank 0 alone writes checkpoints, logs and the evaluation; the others wait (at the shutdown
+        # barrier) for its last save.
         shutdown_distributed()
         if rank != 0:
             return None

@@ -119,6 +119,12 @@ def init_distributed(device: str | torch.device = "auto") -> DistributedContext:
 
 
 def shutdown_distributed() -> None:
-    """Leaves the job (call at the end of the program on every rank)."""
+    """Leaves the job (call at the end of the program on every rank).
+
+    Every rank waits at a barrier first, so no rank tears its process group down while another is still
+    talking to it: with gloo, a rank that destroys its group early can make a slower peer abort
+    ("terminate called without an active exception").
+    """
     if dist.is_initialized():
+        dist.barrier()
         dist.destroy_process_group()
