@@ -3,6 +3,14 @@
 Targets: spherical joints ``q_target = exp(Δ) * q_ref`` (Δ an axis-angle offset [rad] in the parent frame);
 revolute joints ``θ_target = θ_ref + Δ`` (Δ scalar [rad] about the hinge axis).
 
+Within a policy frame the reference moves: the caller gives the reference for the frame's end (``ref_*``) and
+keeps the previous frame's (``prev_*``, valid per world after the first frame of an episode); substep k of S
+uses the blend ``α = (k + 1) / S`` — ``q_ref = slerp(q_prev, q_end, α)``, angles and velocities lerped — so the
+target travels with the reference instead of jumping to the frame's end and waiting there (a held target
+together with the ``kd·ω_ref`` feed-forward leaves every moving joint about half a frame behind, whatever the
+gains). Where the previous reference is not valid (the frame after a reset) the frame-end reference is moved
+back along its own velocity by ``(1 − α)·frame_dt``. ``α = 1`` holds the frame-end target for every substep.
+
 Torque: ``τ = kp · e + kd · (ω_ref − ω)`` (damping toward the reference joint velocity: without it the joint
 lags a moving reference by about ``kd/kp · ω_ref``, 0.1 s times the joint speed with the anchor gains), where, for
 spherical joints, ``e`` is the rotation vector of
@@ -21,7 +29,7 @@ Body 0 is the free root: it is not actuated (its six DOFs get zero force).
 
 import warp as wp
 
-from shapeverse_warp.kernels.math import quat_conj, quat_from_rotvec, quat_to_rotvec
+from shapeverse_warp.kernels.math import quat_conj, quat_from_rotvec, quat_slerp, quat_to_rotvec
 
 wp.set_module_options({"enable_backward": False})
 
@@ -57,16 +65,17 @@ def pd_joint_torque(
     damping_in_solver: int,
     joint_q: wp.array(dtype=float),
     joint_qd: wp.array(dtype=float),
-    ref_joint_q: wp.array2d(dtype=wp.quat),
-    ref_joint_angle: wp.array2d(dtype=float),
+    ref_q: wp.quat,
+    ref_angle: float,
     ref_vel: wp.vec3,
     action: wp.array2d(dtype=wp.vec3),
     joint_f_out: wp.array(dtype=float),
     torque_out: wp.array2d(dtype=wp.vec3),
 ):
-    """PD torque of one joint; ``ref_vel`` is the reference joint velocity the damping tracks (parent
-    frame [rad/s]; hinges use its x component). The ``kd * ref_vel`` feed-forward is always explicit: it
-    does not depend on the state, so it cannot destabilize the step."""
+    """PD torque of one joint toward the reference ``ref_q`` (spherical) / ``ref_angle`` (revolute) plus the
+    action; ``ref_vel`` is the reference joint velocity the damping tracks (parent frame [rad/s]; hinges use
+    its x component). The ``kd * ref_vel`` feed-forward is always explicit: it does not depend on the state,
+    so it cannot destabilize the step."""
     jtype = joint_type[body]
     qs = world * coord_count + coord_start[body]
     ds = world * dof_count + dof_start[body]
@@ -76,7 +85,7 @@ def pd_joint_torque(
     if jtype == JOINT_SPHERICAL:
         q = wp.quat(joint_q[qs + 0], joint_q[qs + 1], joint_q[qs + 2], joint_q[qs + 3])
         omega = wp.vec3(joint_qd[ds + 0], joint_qd[ds + 1], joint_qd[ds + 2])
-        q_target = quat_from_rotvec(action[world, body]) * ref_joint_q[world, body]
+        q_target = quat_from_rotvec(action[world, body]) * ref_q
         spring = clamp_vec3(gain_p * spherical_error(q, q_target), limit) + gain_d * ref_vel
         tau = spring - gain_d * omega
         applied = tau
@@ -86,7 +95,7 @@ def pd_joint_torque(
             joint_f_out[ds + k] = applied[k]
         torque_out[world, body] = tau
     elif jtype == JOINT_REVOLUTE:
-        angle_target = ref_joint_angle[world, body] + action[world, body][0]
+        angle_target = ref_angle + action[world, body][0]
         hinge_spring = wp.clamp(gain_p * (angle_target - joint_q[qs]), -limit, limit) + gain_d * ref_vel[0]
         hinge_tau = hinge_spring - gain_d * joint_qd[ds]
         hinge_applied = hinge_tau
@@ -98,6 +107,33 @@ def pd_joint_torque(
         for k in range(6):
             joint_f_out[ds + k] = 0.0
         torque_out[world, body] = wp.vec3(0.0, 0.0, 0.0)
+
+
+@wp.func
+def blended_reference(
+    world: int,
+    body: int,
+    ref_joint_q: wp.array2d(dtype=wp.quat),
+    ref_joint_angle: wp.array2d(dtype=float),
+    ref_joint_vel: wp.array2d(dtype=wp.vec3),
+    prev_joint_q: wp.array2d(dtype=wp.quat),
+    prev_joint_angle: wp.array2d(dtype=float),
+    prev_joint_vel: wp.array2d(dtype=wp.vec3),
+    prev_valid: wp.array(dtype=int),
+    blend: float,
+    frame_dt: float,
+):
+    """The reference ``blend`` of the way from the previous frame's to this frame's (see the module doc)."""
+    q_end = ref_joint_q[world, body]
+    angle_end = ref_joint_angle[world, body]
+    vel_end = ref_joint_vel[world, body]
+    if prev_valid[world] != 0:
+        q = quat_slerp(prev_joint_q[world, body], q_end, blend)
+        angle = prev_joint_angle[world, body] + blend * (angle_end - prev_joint_angle[world, body])
+        vel = prev_joint_vel[world, body] + blend * (vel_end - prev_joint_vel[world, body])
+        return q, angle, vel
+    back = (blend - 1.0) * frame_dt
+    return quat_from_rotvec(vel_end * back) * q_end, angle_end + vel_end[0] * back, vel_end
 
 
 @wp.kernel
@@ -118,14 +154,51 @@ def pd_torque_kernel(
     ref_joint_q: wp.array2d(dtype=wp.quat),
     ref_joint_angle: wp.array2d(dtype=float),
     ref_joint_vel: wp.array2d(dtype=wp.vec3),
+    prev_joint_q: wp.array2d(dtype=wp.quat),
+    prev_joint_angle: wp.array2d(dtype=float),
+    prev_joint_vel: wp.array2d(dtype=wp.vec3),
+    prev_valid: wp.array(dtype=int),
+    blend: float,
+    frame_dt: float,
     action: wp.array2d(dtype=wp.vec3),
     # Out:
     joint_f_out: wp.array(dtype=float),
     torque_out: wp.array2d(dtype=wp.vec3),
 ):
-    """PD toward the target pose with damping toward the reference joint velocity ``ref_joint_vel``
-    (N, B) [rad/s]: ``τ = kp·e + kd·(ω_ref − ω)`` (zero ``ref_joint_vel``: plain PD, damping toward rest)."""
+    """PD toward the reference (blended between the previous frame's and this frame's by ``blend``) plus the
+    action, with damping toward the reference joint velocity (N, B) [rad/s]: ``τ = kp·e + kd·(ω_ref − ω)``
+    (zero velocities: plain PD, damping toward rest)."""
     world, body = wp.tid()
+    q_ref, angle_ref, vel_ref = blended_reference(world, body, ref_joint_q, ref_joint_angle, ref_joint_vel,
+                                                  prev_joint_q, prev_joint_angle, prev_joint_vel, prev_valid, blend,
+                                                  frame_dt)
     pd_joint_torque(world, body, joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
-                    damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, ref_joint_vel[world, body],
-                    action, joint_f_out, torque_out)
+                    damping_in_solver, joint_q, joint_qd, q_ref, angle_ref, vel_ref, action, joint_f_out, torque_out)
+
+
+@wp.kernel
+def advance_reference_kernel(
+    ref_joint_q: wp.array2d(dtype=wp.quat),
+    ref_joint_angle: wp.array2d(dtype=float),
+    ref_joint_vel: wp.array2d(dtype=wp.vec3),
+    # Out:
+    prev_joint_q: wp.array2d(dtype=wp.quat),
+    prev_joint_angle: wp.array2d(dtype=float),
+    prev_joint_vel: wp.array2d(dtype=wp.vec3),
+    prev_valid: wp.array(dtype=int),
+):
+    """At a frame's end: this frame's reference becomes the previous one, valid in every world."""
+    world, body = wp.tid()
+    prev_joint_q[world, body] = ref_joint_q[world, body]
+    prev_joint_angle[world, body] = ref_joint_angle[world, body]
+    prev_joint_vel[world, body] = ref_joint_vel[world, body]
+    if body == 0:
+        prev_valid[world] = 1
+
+
+@wp.kernel
+def invalidate_reference_kernel(world_mask: wp.array(dtype=int), prev_valid: wp.array(dtype=int)):
+    """Forget the previous reference of the masked worlds (their state was just reset)."""
+    world = wp.tid()
+    if world_mask[world] != 0:
+        prev_valid[world] = 0

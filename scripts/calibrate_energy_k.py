@@ -3,9 +3,9 @@
 Method (docs/REWARD.md): the base body tracks the clip with the env's own PD controller and zero policy
 actions, so the torques are the PD torques that follow the reference. Two modes:
 
-* ``held`` (default): the root (pelvis) is pinned on the reference every substep
-  (``CharacterWorlds.hold_mask`` / ``hold_coords``, the reference root at the frame being stepped to), so
-  the body cannot fall and a whole gait cycle is tracked; the legs still meet the ground.
+* ``held`` (default): the root (pelvis) is held on the reference (``CharacterWorlds.set_root_hold``, then
+  ``hold_coords`` set every frame to the reference root at the frame being stepped to), so the body cannot
+  fall and a whole gait cycle is tracked; the legs still meet the ground.
 * ``free``: the root is free; the body is reference-initialized and, with no policy to balance it, falls
   within a few tenths of a second, so only the first ``--free-frames`` frames are measured.
 
@@ -46,7 +46,7 @@ def measure_energy(body: str = "base", motion: str = "walk", mode: str = "held",
     actions = torch.zeros(1, env.num_actions, device=env.device)
     cycle_frames = int(round(env.clip_duration / env.frame_dt))
     if mode == "held":
-        sim.hold_mask.assign(np.ones(1, dtype=np.int32))
+        sim.set_root_hold(np.ones(1))
         total = warmup_frames + int(round(cycles * cycle_frames))
         first = warmup_frames
     else:

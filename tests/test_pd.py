@@ -55,19 +55,66 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
         wp.array(joint_q.astype(f32), dtype=float), wp.array(joint_qd.astype(f32), dtype=float),
         wp.array(ref_q.astype(f32), dtype=wp.quat), wp.array(ref_angle.astype(f32), dtype=float),
     ]
+    # Tracking: mid-frame blend, the previous frame's reference valid in two worlds of three.
+    blend, frame_dt = (0.25, 1.0 / 60.0) if tracking else (1.0, 1.0 / 60.0)
+    prev = (_unit_quats(rng, (world_count, BODY_COUNT)), rng.uniform(-1.5, 1.5, size=(world_count, BODY_COUNT)),
+            rng.normal(scale=2.0, size=(world_count, BODY_COUNT, 3)), np.array([1, 0, 1] if tracking else [0, 0, 0]))
     inputs.append(wp.array(ref_vel.astype(f32), dtype=wp.vec3))
+    inputs += [wp.array(prev[0].astype(f32), dtype=wp.quat), wp.array(prev[1].astype(f32), dtype=float),
+               wp.array(prev[2].astype(f32), dtype=wp.vec3), wp.array(prev[3].astype(np.int32), dtype=int),
+               blend, frame_dt]
     inputs.append(wp.array(action.astype(f32), dtype=wp.vec3))
     wp.launch(kpd.pd_torque_kernel, dim=(world_count, BODY_COUNT), inputs=inputs, outputs=[joint_f, torque])
     want_f, want_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
-                                     ref_q, ref_angle, action, ref_vel)
+                                     ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt)
     got_f, got_tau = joint_f.numpy(), torque.numpy()
     assert np.isfinite(got_f).all() and np.isfinite(got_tau).all()
     np.testing.assert_allclose(got_f, want_f, rtol=1e-4, atol=2e-3)
     np.testing.assert_allclose(got_tau, want_tau, rtol=1e-4, atol=2e-3)
     # Some springs clip at their limit: without limits the twin's answer differs.
     free_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, np.full_like(limit, 1e9), damping_in_solver, joint_q,
-                              joint_qd, ref_q, ref_angle, action, ref_vel)
+                              joint_qd, ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt)
     assert not np.allclose(free_f, want_f)
+
+
+@pytest.mark.parametrize("previous_valid", [True, False])
+def test_reference_target_travels_through_the_frame(device, previous_valid):
+    """A reference turning at a constant rate ω about one axis: at blend α the target is where the reference
+    was (1 − α)·frame_dt before the frame's end, both by interpolating from the previous frame's reference
+    and, after a reset (previous one not valid), by moving the frame-end reference back along its velocity.
+    A joint sitting exactly there at the reference's rate feels no torque; against the frame-end target
+    (α = 1) the spring pulls it ahead by kp·ω·(1 − α)·frame_dt."""
+    omega, angle, frame_dt, blend, kp = 3.0, 0.7, 1.0 / 60.0, 0.25, 500.0
+    earlier = angle - omega * (1.0 - blend) * frame_dt
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    types = np.array([JOINT_SPHERICAL, JOINT_REVOLUTE], np.int32)
+    cs, ds, cc, dc = np.array([0, 4], np.int32), np.array([0, 3], np.int32), 5, 4
+
+    def rotation(a):
+        return np.r_[np.sin(a / 2) * axis, np.cos(a / 2)]
+
+    def array(values, dtype=float):
+        return wp.array(np.asarray(values, np.float32), dtype=dtype, device=device)
+
+    velocity = [[omega * axis, [omega, 0.0, 0.0]]]
+    previous_angle = angle - omega * frame_dt
+    torques = []
+    for b in (blend, 1.0):
+        torque = wp.zeros((1, 2), dtype=wp.vec3, device=device)
+        wp.launch(kpd.pd_torque_kernel, dim=(1, 2), device=device,
+                  outputs=[wp.zeros(dc, dtype=float, device=device), torque], inputs=[
+                      wp.array(types, dtype=int, device=device), wp.array(cs, dtype=int, device=device),
+                      wp.array(ds, dtype=int, device=device), cc, dc, array([[kp, kp]]), array([[50.0, 50.0]]),
+                      array([[1.0e4, 1.0e4]]), 0,
+                      array(np.r_[rotation(earlier), earlier]), array(np.r_[omega * axis, omega]),
+                      array([[rotation(angle), [0, 0, 0, 1]]], wp.quat), array([[0.0, angle]]),
+                      array(velocity, wp.vec3),
+                      array([[rotation(previous_angle), [0, 0, 0, 1]]], wp.quat), array([[0.0, previous_angle]]),
+                      array(velocity, wp.vec3), wp.array([int(previous_valid)], dtype=int, device=device),
+                      b, frame_dt, wp.zeros((1, 2), dtype=wp.vec3, device=device)])
+        torques.append(torque.numpy()[0])
+    np.testing.assert_allclose(torques[0], 0.0, atol=5e-3)
+    np.testing.assert_allclose(np.linalg.norm(torques[1], axis=1), kp * omega * (1.0 - blend) * frame_dt, rtol=1e-3)
 
 
 def _step_response(t, theta_target, omega_n, zeta):
@@ -107,12 +154,14 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
     ref_angle = wp.array([[theta_target - 0.1]], **one)
     action = wp.array(np.array([[[0.1, 0.0, 0.0]]], np.float32), dtype=wp.vec3)  # target = reference + action
     ref_vel = wp.zeros((1, 1), dtype=wp.vec3)  # a step target: damping toward rest
+    no_previous = wp.zeros(1, dtype=int)
     torque = wp.zeros((1, 1), dtype=wp.vec3)
     steps = int(round(duration / dt))
     angle = np.zeros(steps + 1)
     for k in range(steps):
         wp.launch(kpd.pd_torque_kernel, dim=(1, 1),
-                  inputs=[*inputs, state.joint_q, state.joint_qd, ref_q, ref_angle, ref_vel, action],
+                  inputs=[*inputs, state.joint_q, state.joint_qd, ref_q, ref_angle, ref_vel, ref_q, ref_angle,
+                          ref_vel, no_previous, 1.0, dt, action],
                   outputs=[control.joint_f, torque])
         solver.step(state, state_next, control, None, dt)
         state, state_next = state_next, state

@@ -2,22 +2,38 @@
 
 import numpy as np
 
-from shapeverse_warp.kernels.reference.math import quat_conj, quat_from_rotvec, quat_mul, quat_to_rotvec
+from shapeverse_warp.kernels.reference.math import quat_conj, quat_from_rotvec, quat_mul, quat_slerp, quat_to_rotvec
 
 JOINT_FREE, JOINT_SPHERICAL, JOINT_REVOLUTE = 0, 1, 2
 
 
+def blended_reference(ref_q, ref_angle, ref_vel, prev_q, prev_angle, prev_vel, prev_valid, blend, frame_dt):
+    """One joint's reference ``blend`` of the way from the previous frame's to this frame's (as the kernel)."""
+    if prev_valid:
+        return (quat_slerp(prev_q, ref_q, blend), prev_angle + blend * (ref_angle - prev_angle),
+                prev_vel + blend * (ref_vel - prev_vel))
+    back = (blend - 1.0) * frame_dt
+    return quat_mul(quat_from_rotvec(ref_vel * back), ref_q), ref_angle + ref_vel[0] * back, ref_vel
+
+
 def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
-              damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action, ref_joint_vel=None):
+              damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action, ref_joint_vel=None,
+              prev=None, blend=1.0, frame_dt=0.0):
     """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them; ``ref_joint_vel`` (N, B, 3)
-    defaults to zero (damping toward rest)."""
+    defaults to zero (damping toward rest); ``prev`` = (q, angle, vel, valid) of the previous frame (default:
+    none valid)."""
     world_count, body_count = action.shape[:2]
     joint_f = np.zeros(world_count * dof_count)
     torque = np.zeros((world_count, body_count, 3))
     if ref_joint_vel is None:
         ref_joint_vel = np.zeros((world_count, body_count, 3))
+    if prev is None:
+        prev = (ref_joint_q, ref_joint_angle, ref_joint_vel, np.zeros(world_count, dtype=int))
     for w in range(world_count):
         for b in range(body_count):
+            q_ref, angle_ref, vel_ref = blended_reference(
+                ref_joint_q[w, b], ref_joint_angle[w, b], ref_joint_vel[w, b], prev[0][w, b], prev[1][w, b],
+                prev[2][w, b], prev[3][w], blend, frame_dt)
             qs = w * coord_count + coord_start[b]
             ds = w * dof_count + dof_start[b]
             gp, gd = kp[w % kp.shape[0], b], kd[w % kd.shape[0], b]
@@ -25,15 +41,15 @@ def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd
             if joint_type[b] == JOINT_SPHERICAL:
                 q = joint_q[qs:qs + 4]
                 omega = joint_qd[ds:ds + 3]
-                q_target = quat_mul(quat_from_rotvec(action[w, b]), ref_joint_q[w, b])
+                q_target = quat_mul(quat_from_rotvec(action[w, b]), q_ref)
                 error = quat_to_rotvec(quat_mul(q_target, quat_conj(q)))
-                spring = np.clip(gp * error, -limit, limit) + gd * ref_joint_vel[w, b]
+                spring = np.clip(gp * error, -limit, limit) + gd * vel_ref
                 tau = spring - gd * omega
                 joint_f[ds:ds + 3] = spring if damping_in_solver else tau
                 torque[w, b] = tau
             elif joint_type[b] == JOINT_REVOLUTE:
-                target = ref_joint_angle[w, b] + action[w, b, 0]
-                spring = np.clip(gp * (target - joint_q[qs]), -limit, limit) + gd * ref_joint_vel[w, b, 0]
+                target = angle_ref + action[w, b, 0]
+                spring = np.clip(gp * (target - joint_q[qs]), -limit, limit) + gd * vel_ref[0]
                 tau = spring - gd * joint_qd[ds]
                 joint_f[ds] = spring if damping_in_solver else tau
                 torque[w, b] = [tau, 0.0, 0.0]

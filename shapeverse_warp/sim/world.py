@@ -53,9 +53,6 @@ class SimConfig:
         cone: friction cone ("pyramidal" or "elliptic").
         friction: ground and body sliding friction coefficient.
         armature: joint armature [kg m^2] added to every actuated DOF.
-        armature_kp_dt2: optional floor on each joint's armature, ``armature_kp_dt2 · kp · dt²`` per world and
-            joint (0 = off). The PD spring is explicit (applied once per substep); on light links a stiff
-            spring then oscillates, and a larger armature damps that mode (docs/SIM.md measures it).
         self_collision: collide non-adjacent bodies of one character.
         revolute_as_spherical: make knees, elbows and toes ball joints.
         nconmax: contacts per world (None: sized from the character).
@@ -72,13 +69,16 @@ class SimConfig:
     cone: str = "pyramidal"
     friction: float = 1.0
     armature: float = 0.02
-    armature_kp_dt2: float = 0.0
     self_collision: bool = True
     revolute_as_spherical: bool = False
     nconmax: int | None = None
     njmax: int | None = None
     use_graph: bool = True
 
+
+# Armature of a held root's six DOFs [kg and kg m^2]: ~100x the heaviest body's mass, so a walk's hip torques
+# (hundreds of N m) turn the pelvis by ~1e-6 rad in a substep before the hold re-centres it.
+HELD_ROOT_ARMATURE = 1.0e4
 
 # Anchor PD gains for a 77 kg body (kp [N m/rad], kd [N m s/rad]) and torque limits [N m], by joint group.
 DEFAULT_GAINS = {
@@ -111,6 +111,9 @@ class ControlConfig:
             instead of explicitly in joint_f; the reported torque includes it either way.
         action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
         action_clip: clip raw actions to [-action_clip, action_clip].
+        interpolate_reference: move the PD reference through the frame, from the previous frame's to this
+            frame's (slerp; reached at the last substep), instead of holding the frame's end target for
+            every substep, which leaves moving joints about half a frame behind at any gains.
     """
 
     gains: dict | None = None
@@ -118,6 +121,7 @@ class ControlConfig:
     damping_in_solver: bool = True
     action_scale: float = 0.5
     action_clip: float = 1.0
+    interpolate_reference: bool = True
 
     def group_gains(self) -> dict:
         gains = dict(DEFAULT_GAINS)
@@ -243,6 +247,7 @@ class CharacterWorlds:
         self._layout()
         self._allocate()
         self.set_bodies(bodies, base_subtree_mass=base_subtree_mass, notify=False)
+        self._root_armature = self.model.joint_armature.numpy().reshape(self.world_count, self.dof_count)[:, :6].copy()
         self.state = self.model.state()
         self._state_next = self.model.state()
         self.control = self.model.control()
@@ -332,6 +337,11 @@ class CharacterWorlds:
         self.ref_joint_angle = wp.zeros((n, bc), dtype=float, device=dev)
         self.ref_joint_vel = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.action = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
+        # The previous frame's PD reference (interpolated from within a frame); invalid after a reset.
+        self._prev_joint_q = wp.clone(self.ref_joint_q)
+        self._prev_joint_angle = wp.zeros((n, bc), dtype=float, device=dev)
+        self._prev_joint_vel = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
+        self._prev_valid = wp.zeros(n, dtype=int, device=dev)
         self.torque = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.hold_mask = wp.zeros(n, dtype=int, device=dev)
         self.hold_coords = wp.zeros((n, 7), dtype=float, device=dev)
@@ -428,13 +438,6 @@ class CharacterWorlds:
                 width = 3 if self.joint_types_np[i] == JOINT_SPHERICAL else 1
                 damping[:, start : start + width] = kd[:, i : i + 1]
         model.joint_damping.assign(damping.reshape(-1).astype(np.float32))
-        armature = model.joint_armature.numpy().reshape(n, self.dof_count)  # root DOFs keep the builder's
-        for i in range(1, bc):
-            start = self._dof_start_np[i]
-            width = 3 if self.joint_types_np[i] == JOINT_SPHERICAL else 1
-            floor = self.cfg.armature_kp_dt2 * kp[:, i : i + 1] * self.sim_dt**2
-            armature[:, start : start + width] = np.maximum(self.cfg.armature, floor)
-        model.joint_armature.assign(armature.reshape(-1).astype(np.float32))
 
         # Initial pose: rest T-pose standing at each body's own pelvis height.
         joint_q = model.joint_q.numpy().reshape(n, self.coord_count)
@@ -454,10 +457,14 @@ class CharacterWorlds:
         """Pin (or release) the roots of the masked worlds; host-side, call between frames.
 
         A held root is switched to a kinematic body in the solver (a weld to the world, re-centred on the
-        root's coordinates before every substep), so the joints carry the character's weight as on a
-        fixed base; after every substep ``hold_root_kernel`` also resets it to ``hold_coords`` with zero
-        velocity. Resetting coordinates alone is not a hold: during the substep the root would fall
-        freely, taking the limbs with it, and the joints would feel no gravity load.
+        root's coordinates before every substep) and its six DOFs get ``HELD_ROOT_ARMATURE``, so the joints
+        carry the character's weight and swing the limbs as on a fixed base; after every substep
+        ``hold_root_kernel`` also resets it to ``hold_coords`` with zero velocity. Resetting coordinates alone
+        is not a hold: during the substep the root would fall freely, taking the limbs with it, and the
+        joints would feel no gravity load. The weld alone is not enough either: MuJoCo's weld is a soft
+        constraint, so the hip torques of a walk rock the pelvis inside each substep (Newton reports the
+        kinematic root where it was pushed, hiding that), and the spine, lagging behind the rocking pelvis,
+        drifts 10–15° off its target (docs/SIM.md).
 
         Args:
             world_mask: (N,) nonzero for worlds whose root is held (others are released).
@@ -468,12 +475,16 @@ class CharacterWorlds:
         if hold_coords is not None:
             self.hold_coords.assign(np.asarray(hold_coords, dtype=np.float32).reshape(self.world_count, 7))
         self.hold_mask.assign(mask)
+        armature = self.model.joint_armature.numpy().reshape(self.world_count, self.dof_count)
+        armature[:, :6] = np.where(mask[:, None] != 0, HELD_ROOT_ARMATURE, self._root_armature)
+        self.model.joint_armature.assign(armature.reshape(-1))
         flags = self.model.body_flags.numpy()
         roots = np.arange(self.world_count) * self.body_count
         kinematic, dynamic = int(self._newton.BodyFlags.KINEMATIC), int(self._newton.BodyFlags.DYNAMIC)
         flags[roots] = np.where(mask != 0, kinematic, dynamic)
         self.model.body_flags.assign(flags)
-        self.solver.notify_model_changed(self._newton.ModelFlags.BODY_PROPERTIES)
+        self.solver.notify_model_changed(self._newton.ModelFlags.BODY_PROPERTIES
+                                         | self._newton.ModelFlags.JOINT_DOF_PROPERTIES)
         self._graph = None
 
     # ------------------------------------------------------------------ state I/O
@@ -497,6 +508,8 @@ class CharacterWorlds:
             outputs=[self.state.joint_q, self.state.joint_qd],
             device=self.device,
         )
+        wp.launch(pd_kernels.invalidate_reference_kernel, dim=self.world_count, inputs=[world_mask],
+                  outputs=[self._prev_valid], device=self.device)
         self._newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
 
     def read_state(self):
@@ -514,22 +527,25 @@ class CharacterWorlds:
 
     # ------------------------------------------------------------------ stepping
 
-    def _pd(self):
+    def _pd(self, substep: int):
+        # Substep k acts until (k + 1)·dt into the frame; the reference given is the frame's end.
+        blend = (substep + 1) / self.cfg.substeps if self.control_cfg.interpolate_reference else 1.0
         wp.launch(
             pd_kernels.pd_torque_kernel,
             dim=(self.world_count, self.body_count),
             inputs=[self.joint_type, self.coord_start, self.dof_start, self.coord_count, self.dof_count,
                     self.kp, self.kd, self.torque_limit, int(self.control_cfg.damping_in_solver),
                     self.state.joint_q, self.state.joint_qd, self.ref_joint_q, self.ref_joint_angle,
-                    self.ref_joint_vel, self.action],
+                    self.ref_joint_vel, self._prev_joint_q, self._prev_joint_angle, self._prev_joint_vel,
+                    self._prev_valid, float(blend), float(self.frame_dt), self.action],
             outputs=[self.control.joint_f, self.torque],
             device=self.device,
         )
 
     def launch_substeps(self):
         """Launch one policy frame's substeps (PD, solver step, root hold); capturable in a graph."""
-        for _ in range(self.cfg.substeps):
-            self._pd()
+        for substep in range(self.cfg.substeps):
+            self._pd(substep)
             self.solver.step(self.state, self._state_next, self.control, None, self.sim_dt)
             self.state, self._state_next = self._state_next, self.state
             wp.launch(
@@ -539,6 +555,10 @@ class CharacterWorlds:
                 outputs=[self.state.joint_q, self.state.joint_qd],
                 device=self.device,
             )
+        wp.launch(pd_kernels.advance_reference_kernel, dim=(self.world_count, self.body_count),
+                  inputs=[self.ref_joint_q, self.ref_joint_angle, self.ref_joint_vel],
+                  outputs=[self._prev_joint_q, self._prev_joint_angle, self._prev_joint_vel, self._prev_valid],
+                  device=self.device)
 
     def step(self):
         """Advance one policy frame (``substeps`` physics steps with PD every substep)."""
