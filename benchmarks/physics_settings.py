@@ -1,0 +1,115 @@
+"""What cheaper physics costs in tracking: per physics setting, walk tracking error and env-steps/s.
+
+    python benchmarks/physics_settings.py [--device cpu|cuda:0] [--envs 16] [--settings default iter10 ...]
+
+For every setting (substeps, solver iterations, line-search iterations, self-collision) it measures, in one run:
+
+* tracking: small_1, base and large_2 track the retargeted walk for ``--seconds`` with their roots held and the
+  anchor gains (``shapeverse_warp.sim.tracking.track_reference``); worst and mean body distance to the
+  reference [cm] — the number a cheaper setting must not make worse;
+* throughput: ``--envs`` shape-varied worlds tracking the walk the same way, then ``--frames`` policy frames
+  of ``CharacterWorlds.step`` (PD + substeps + hold, graph-captured) timed, median of ``--repeats``.
+
+One JSON line per setting is printed and appended to benchmarks/results/<date>-<device>.jsonl.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+SETTINGS = {
+    "default": {},
+    "iter10": {"iterations": 10, "ls_iterations": 5},
+    "iter5": {"iterations": 5, "ls_iterations": 3},
+    "iter2": {"iterations": 2, "ls_iterations": 2},
+    "substeps2": {"substeps": 2},
+    "substeps2_iter5": {"substeps": 2, "iterations": 5, "ls_iterations": 3},
+    "no_self_collision": {"self_collision": False},
+}
+
+
+def _versions():
+    import mujoco
+    import mujoco_warp
+    import newton
+
+    return {"warp": wp.__version__, "newton": newton.__version__, "mujoco": mujoco.__version__,
+            "mujoco_warp": getattr(mujoco_warp, "__version__", "?"), "python": platform.python_version()}
+
+
+def measure(name, overrides, device, envs, seconds, frames, repeats):
+    from shapeverse_warp.body.select import resolve_bodies
+    from shapeverse_warp.body.shape_space import bodies_from_betas
+    from shapeverse_warp.sim.tracking import track_reference
+    from shapeverse_warp.sim.world import CharacterWorlds, SimConfig
+
+    sim_cfg = dataclasses.replace(SimConfig(), **overrides)
+    presets = ["small_1", "base", "large_2"]
+    errors = track_reference(resolve_bodies(presets), "walk", sim_cfg, seconds=seconds, device=device,
+                             base_index=presets.index("base"))
+    bodies = bodies_from_betas(np.random.default_rng(0).uniform(-1.5, 1.5, size=(envs, 2)))
+    worlds = CharacterWorlds(bodies, sim_cfg, device=device)
+    warm = track_reference(bodies, "walk", seconds=0.5, worlds=worlds)
+    worlds.set_root_hold(np.ones(envs))  # keep tracking the last reference frame with the roots held
+    times = []
+    for _ in range(repeats):
+        wp.synchronize_device(worlds.device)
+        start = time.perf_counter()
+        for _ in range(frames):
+            worlds.step()
+        wp.synchronize_device(worlds.device)
+        times.append(time.perf_counter() - start)
+    worlds.read_state()
+    sane = bool(np.isfinite(worlds.body_pos.numpy()).all() and np.isfinite(warm).all())
+    return {
+        "benchmark": "physics_settings", "setting": name, "overrides": overrides,
+        "sim": dataclasses.asdict(sim_cfg), "device": str(worlds.device),
+        "device_name": wp.get_device(worlds.device).name, "envs": envs,
+        "tracking_worst_cm": float(errors.max() * 100), "tracking_mean_cm": float(errors.mean() * 100),
+        "tracking_worst_per_preset_cm": dict(zip(presets, (errors.max(axis=(0, 2)) * 100).round(2).tolist())),
+        "env_steps_per_s": envs * frames / statistics.median(times), "sane": sane, "versions": _versions(),
+        "date": datetime.date.today().isoformat(),
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--envs", type=int, default=None, help="worlds timed (default: 4096 CUDA, 16 CPU)")
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--seconds", type=float, default=2.0, help="tracked duration")
+    parser.add_argument("--frames", type=int, default=None, help="timed frames (default: 200 CUDA, 20 CPU)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--no-save", action="store_true", help="print only, do not append to results/")
+    args = parser.parse_args(argv)
+    from shapeverse_warp.entry import quiet_warp
+
+    quiet_warp()
+    cuda = wp.get_device(args.device).is_cuda
+    envs = args.envs or (4096 if cuda else 16)
+    frames = args.frames or (200 if cuda else 20)
+    out = RESULTS / f"{datetime.date.today().isoformat()}-{str(args.device).replace(':', '')}.jsonl"
+    for name in args.settings:
+        row = measure(name, SETTINGS[name], args.device, envs, args.seconds, frames, args.repeats)
+        line = json.dumps(row, sort_keys=True)
+        print(line, flush=True)
+        if not args.no_save:
+            RESULTS.mkdir(exist_ok=True)
+            with out.open("a") as f:
+                f.write(line + "\n")
+
+
+if __name__ == "__main__":
+    main()
