@@ -328,7 +328,9 @@ class OnPolicyRunner:
         finished_lengths = torch.zeros_like(finished_returns)
         finished_mask = torch.zeros(cfg.num_steps_per_env, self.env.num_envs, dtype=torch.bool,
                                     device=self.device)
-        finished_terms: dict[str, list[torch.Tensor]] = {}
+        # Running per-term episode sums at every step (T, N), selected by finished_mask after the rollout:
+        # indexing with ``dones`` inside the loop would sync the device once per term and step.
+        finished_terms: dict[str, torch.Tensor] = {}
         for t in range(cfg.num_steps_per_env):
             obs_norm = self._normalize(obs)
             actions, log_probs, mean, std = policy.act(obs_norm)
@@ -349,7 +351,9 @@ class OnPolicyRunner:
             for key, value in extras.get("episode_terms", {}).items():
                 sums = self._episode_term_sums.setdefault(key, torch.zeros(self.env.num_envs, device=self.device))
                 sums += value.to(self.device, torch.float32).reshape(-1)
-                finished_terms.setdefault(key, []).append(sums[dones].clone())
+                if key not in finished_terms:
+                    finished_terms[key] = torch.zeros_like(finished_returns)
+                finished_terms[key][t] = sums
                 sums.masked_fill_(dones, 0.0)
             step_rewards += rewards.mean()
 
@@ -376,8 +380,8 @@ class OnPolicyRunner:
                                 normalize_advantages=cfg.advantage_normalization == "batch")
         self._recent_returns.extend(finished_returns[finished_mask].tolist())
         self._recent_lengths.extend(finished_lengths[finished_mask].tolist())
-        for key, chunks in finished_terms.items():
-            self._recent_term_returns.setdefault(key, deque(maxlen=100)).extend(torch.cat(chunks).tolist())
+        for key, sums in finished_terms.items():
+            self._recent_term_returns.setdefault(key, deque(maxlen=100)).extend(sums[finished_mask].tolist())
 
         steps = cfg.num_steps_per_env
         log = {f"env/{key}": float(value) / steps for key, value in log_sums.items()}
