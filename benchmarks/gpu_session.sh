@@ -36,6 +36,8 @@ if [[ $what == bench || $what == all ]]; then
   timeout 120 python benchmarks/body_batch.py > "$out/body_batch.txt" 2>&1
   timeout 120 python benchmarks/retarget_fk.py > "$out/retarget_fk.txt" 2>&1
   timeout 300 python benchmarks/sim_throughput.py --device cuda:0 > "$out/sim_throughput.txt" 2>&1
+  timeout 300 python benchmarks/physics_settings.py --device cuda:0 --envs 8192 \
+    --settings substeps4 substeps2 substeps2_no_self_collision > "$out/physics_settings.txt" 2>&1
   timeout 300 python benchmarks/env_throughput.py --device cuda:0 > "$out/env_throughput.txt" 2>&1
   timeout 200 python benchmarks/train_throughput.py --envs 4096 8192 --iterations 5 > "$out/train_throughput.txt" 2>&1
   grep -h '^{' "$out"/*.txt | cut -c1-200

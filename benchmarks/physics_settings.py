@@ -29,14 +29,16 @@ import warp as wp
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
+# Each setting spells out what it changes from SimConfig's defaults (2 substeps, 20 / 10 iterations, self-collision).
 SETTINGS = {
-    "default": {},
-    "iter10": {"iterations": 10, "ls_iterations": 5},
-    "iter5": {"iterations": 5, "ls_iterations": 3},
-    "iter2": {"iterations": 2, "ls_iterations": 2},
+    "substeps4": {"substeps": 4},
+    "substeps4_iter10": {"substeps": 4, "iterations": 10, "ls_iterations": 5},
+    "substeps4_iter5": {"substeps": 4, "iterations": 5, "ls_iterations": 3},
+    "substeps4_iter2": {"substeps": 4, "iterations": 2, "ls_iterations": 2},
+    "substeps4_no_self_collision": {"substeps": 4, "self_collision": False},
     "substeps2": {"substeps": 2},
     "substeps2_iter5": {"substeps": 2, "iterations": 5, "ls_iterations": 3},
-    "no_self_collision": {"self_collision": False},
+    "substeps2_no_self_collision": {"substeps": 2, "self_collision": False},
 }
 
 

@@ -61,7 +61,7 @@ class SimConfig:
     """
 
     fps: float = 60.0
-    substeps: int = 4
+    substeps: int = 2
     solver: str = "mujoco_warp"
     iterations: int = 20
     ls_iterations: int = 10
