@@ -11,6 +11,10 @@ together with the ``kd·ω_ref`` feed-forward leaves every moving joint about ha
 gains). Where the previous reference is not valid (the frame after a reset) the frame-end reference is moved
 back along its own velocity by ``(1 − α)·frame_dt``. ``α = 1`` holds the frame-end target for every substep.
 
+The target (reference plus action) is clamped into the joint's limits: per component of its rotation vector
+(parent frame) for spherical joints, the angle for revolute joints, so an action cannot command a pose outside
+the anatomical range (the solver enforces only the hinge limits; MuJoCo ball joints get none from Newton).
+
 Torque: ``τ = kp · e + kd · (ω_ref − ω)`` (damping toward the reference joint velocity: without it the joint
 lags a moving reference by about ``kd/kp · ω_ref``, 0.1 s times the joint speed with the anchor gains), where, for
 spherical joints, ``e`` is the rotation vector of
@@ -68,13 +72,16 @@ def pd_joint_torque(
     ref_q: wp.quat,
     ref_angle: float,
     ref_vel: wp.vec3,
+    limit_lower: wp.vec3,
+    limit_upper: wp.vec3,
     action: wp.array2d(dtype=wp.vec3),
     joint_f_out: wp.array(dtype=float),
     torque_out: wp.array2d(dtype=wp.vec3),
 ):
     """PD torque of one joint toward the reference ``ref_q`` (spherical) / ``ref_angle`` (revolute) plus the
     action; ``ref_vel`` is the reference joint velocity the damping tracks (parent frame [rad/s]; hinges use
-    its x component). The ``kd * ref_vel`` feed-forward is always explicit: it does not depend on the state,
+    its x component), the target clamped to ``[limit_lower, limit_upper]`` (rotation-vector components, or the
+    hinge angle in x). The ``kd * ref_vel`` feed-forward is always explicit: it does not depend on the state,
     so it cannot destabilize the step."""
     jtype = joint_type[body]
     qs = world * coord_count + coord_start[body]
@@ -85,7 +92,10 @@ def pd_joint_torque(
     if jtype == JOINT_SPHERICAL:
         q = wp.quat(joint_q[qs + 0], joint_q[qs + 1], joint_q[qs + 2], joint_q[qs + 3])
         omega = wp.vec3(joint_qd[ds + 0], joint_qd[ds + 1], joint_qd[ds + 2])
-        q_target = quat_from_rotvec(action[world, body]) * ref_q
+        target_rotvec = quat_to_rotvec(quat_from_rotvec(action[world, body]) * ref_q)
+        q_target = quat_from_rotvec(wp.vec3(wp.clamp(target_rotvec[0], limit_lower[0], limit_upper[0]),
+                                            wp.clamp(target_rotvec[1], limit_lower[1], limit_upper[1]),
+                                            wp.clamp(target_rotvec[2], limit_lower[2], limit_upper[2])))
         spring = clamp_vec3(gain_p * spherical_error(q, q_target), limit) + gain_d * ref_vel
         tau = spring - gain_d * omega
         applied = tau
@@ -95,7 +105,7 @@ def pd_joint_torque(
             joint_f_out[ds + k] = applied[k]
         torque_out[world, body] = tau
     elif jtype == JOINT_REVOLUTE:
-        angle_target = ref_angle + action[world, body][0]
+        angle_target = wp.clamp(ref_angle + action[world, body][0], limit_lower[0], limit_upper[0])
         hinge_spring = wp.clamp(gain_p * (angle_target - joint_q[qs]), -limit, limit) + gain_d * ref_vel[0]
         hinge_tau = hinge_spring - gain_d * joint_qd[ds]
         hinge_applied = hinge_tau
@@ -160,20 +170,23 @@ def pd_torque_kernel(
     prev_valid: wp.array(dtype=int),
     blend: float,
     frame_dt: float,
+    limit_lower: wp.array(dtype=wp.vec3),
+    limit_upper: wp.array(dtype=wp.vec3),
     action: wp.array2d(dtype=wp.vec3),
     # Out:
     joint_f_out: wp.array(dtype=float),
     torque_out: wp.array2d(dtype=wp.vec3),
 ):
     """PD toward the reference (blended between the previous frame's and this frame's by ``blend``) plus the
-    action, with damping toward the reference joint velocity (N, B) [rad/s]: ``τ = kp·e + kd·(ω_ref − ω)``
-    (zero velocities: plain PD, damping toward rest)."""
+    action, clamped into the joint limits (B,), with damping toward the reference joint velocity (N, B)
+    [rad/s]: ``τ = kp·e + kd·(ω_ref − ω)`` (zero velocities: plain PD, damping toward rest)."""
     world, body = wp.tid()
     q_ref, angle_ref, vel_ref = blended_reference(world, body, ref_joint_q, ref_joint_angle, ref_joint_vel,
                                                   prev_joint_q, prev_joint_angle, prev_joint_vel, prev_valid, blend,
                                                   frame_dt)
     pd_joint_torque(world, body, joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
-                    damping_in_solver, joint_q, joint_qd, q_ref, angle_ref, vel_ref, action, joint_f_out, torque_out)
+                    damping_in_solver, joint_q, joint_qd, q_ref, angle_ref, vel_ref, limit_lower[body],
+                    limit_upper[body], action, joint_f_out, torque_out)
 
 
 @wp.kernel

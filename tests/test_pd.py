@@ -63,18 +63,26 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
     inputs += [wp.array(prev[0].astype(f32), dtype=wp.quat), wp.array(prev[1].astype(f32), dtype=float),
                wp.array(prev[2].astype(f32), dtype=wp.vec3), wp.array(prev[3].astype(np.int32), dtype=int),
                blend, frame_dt]
+    # Tight limits on some joints (random targets fall outside them), none on the others.
+    lower = np.where(rng.uniform(size=(BODY_COUNT, 3)) < 0.5, -0.3, -1.0e6)
+    upper = np.where(rng.uniform(size=(BODY_COUNT, 3)) < 0.5, 0.3, 1.0e6)
+    inputs += [wp.array(lower.astype(f32), dtype=wp.vec3), wp.array(upper.astype(f32), dtype=wp.vec3)]
     inputs.append(wp.array(action.astype(f32), dtype=wp.vec3))
     wp.launch(kpd.pd_torque_kernel, dim=(world_count, BODY_COUNT), inputs=inputs, outputs=[joint_f, torque])
     want_f, want_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
-                                     ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt)
+                                     ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper))
     got_f, got_tau = joint_f.numpy(), torque.numpy()
     assert np.isfinite(got_f).all() and np.isfinite(got_tau).all()
     np.testing.assert_allclose(got_f, want_f, rtol=1e-4, atol=2e-3)
     np.testing.assert_allclose(got_tau, want_tau, rtol=1e-4, atol=2e-3)
     # Some springs clip at their limit: without limits the twin's answer differs.
     free_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, np.full_like(limit, 1e9), damping_in_solver, joint_q,
-                              joint_qd, ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt)
+                              joint_qd, ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper))
     assert not np.allclose(free_f, want_f)
+    # Some targets are clamped into their limits: without limits the twin's answer differs.
+    unlimited_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
+                                   ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt)
+    assert not np.allclose(unlimited_f, want_f)
 
 
 @pytest.mark.parametrize("previous_valid", [True, False])
@@ -111,7 +119,8 @@ def test_reference_target_travels_through_the_frame(device, previous_valid):
                       array(velocity, wp.vec3),
                       array([[rotation(previous_angle), [0, 0, 0, 1]]], wp.quat), array([[0.0, previous_angle]]),
                       array(velocity, wp.vec3), wp.array([int(previous_valid)], dtype=int, device=device),
-                      b, frame_dt, wp.zeros((1, 2), dtype=wp.vec3, device=device)])
+                      b, frame_dt, array(np.full((2, 3), -1.0e6), wp.vec3), array(np.full((2, 3), 1.0e6), wp.vec3),
+                      wp.zeros((1, 2), dtype=wp.vec3, device=device)])
         torques.append(torque.numpy()[0])
     np.testing.assert_allclose(torques[0], 0.0, atol=5e-3)
     np.testing.assert_allclose(np.linalg.norm(torques[1], axis=1), kp * omega * (1.0 - blend) * frame_dt, rtol=1e-3)
@@ -155,13 +164,15 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
     action = wp.array(np.array([[[0.1, 0.0, 0.0]]], np.float32), dtype=wp.vec3)  # target = reference + action
     ref_vel = wp.zeros((1, 1), dtype=wp.vec3)  # a step target: damping toward rest
     no_previous = wp.zeros(1, dtype=int)
+    no_limit_lower = wp.array(np.full((1, 3), -1.0e6, np.float32), dtype=wp.vec3)
+    no_limit_upper = wp.array(np.full((1, 3), 1.0e6, np.float32), dtype=wp.vec3)
     torque = wp.zeros((1, 1), dtype=wp.vec3)
     steps = int(round(duration / dt))
     angle = np.zeros(steps + 1)
     for k in range(steps):
         wp.launch(kpd.pd_torque_kernel, dim=(1, 1),
                   inputs=[*inputs, state.joint_q, state.joint_qd, ref_q, ref_angle, ref_vel, ref_q, ref_angle,
-                          ref_vel, no_previous, 1.0, dt, action],
+                          ref_vel, no_previous, 1.0, dt, no_limit_lower, no_limit_upper, action],
                   outputs=[control.joint_f, torque])
         solver.step(state, state_next, control, None, dt)
         state, state_next = state_next, state
@@ -179,3 +190,33 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
     settle = t[outside[-1] + 1] if len(outside) else 0.0
     settle_expected = t[np.flatnonzero(np.abs(expected - theta_target) > 0.02 * theta_target)[-1] + 1]
     assert settle == pytest.approx(settle_expected, rel=0.15)
+
+
+def test_targets_beyond_the_joint_limits_are_clamped(device):
+    """An action pushing a hip beyond its abduction limit (x: ±60°) and a knee beyond full extension (−5°)
+    gives the torque of a target exactly at the limit: kp times the distance from the joint to the limit."""
+    from shapeverse_warp.body.skeleton import BODY_NAMES, joint_limits
+
+    hip, knee, kp = BODY_NAMES.index("left_hip"), BODY_NAMES.index("left_knee"), 400.0
+    lower, upper = joint_limits()
+    types = np.array([JOINT_SPHERICAL, JOINT_REVOLUTE], np.int32)
+    cs, ds, cc, dc = np.array([0, 4], np.int32), np.array([0, 3], np.int32), 5, 4
+
+    def array(values, dtype=float):
+        return wp.array(np.asarray(values, np.float32), dtype=dtype, device=device)
+
+    torque = wp.zeros((1, 2), dtype=wp.vec3, device=device)
+    identity = [[[0, 0, 0, 1], [0, 0, 0, 1]]]
+    wp.launch(kpd.pd_torque_kernel, dim=(1, 2), device=device,
+              outputs=[wp.zeros(dc, dtype=float, device=device), torque], inputs=[
+                  wp.array(types, dtype=int, device=device), wp.array(cs, dtype=int, device=device),
+                  wp.array(ds, dtype=int, device=device), cc, dc, array([[kp, kp]]), array([[40.0, 40.0]]),
+                  array([[1.0e4, 1.0e4]]), 1, array([0, 0, 0, 1, 0]), array([0, 0, 0, 0]),
+                  array(identity, wp.quat), array([[0.0, 0.0]]), wp.zeros((1, 2), dtype=wp.vec3, device=device),
+                  array(identity, wp.quat), array([[0.0, 0.0]]), wp.zeros((1, 2), dtype=wp.vec3, device=device),
+                  wp.zeros(1, dtype=int, device=device), 1.0, 1.0 / 60.0,
+                  array(lower[[hip, knee]], wp.vec3), array(upper[[hip, knee]], wp.vec3),
+                  array([[[1.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]], wp.vec3)])  # 86° abduction, 29° hyperextension
+    got = torque.numpy()[0]
+    np.testing.assert_allclose(got[0], [kp * np.deg2rad(60.0), 0.0, 0.0], rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(got[1, 0], kp * np.deg2rad(-5.0), rtol=1e-4)

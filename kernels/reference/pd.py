@@ -18,10 +18,10 @@ def blended_reference(ref_q, ref_angle, ref_vel, prev_q, prev_angle, prev_vel, p
 
 def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
               damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action, ref_joint_vel=None,
-              prev=None, blend=1.0, frame_dt=0.0):
+              prev=None, blend=1.0, frame_dt=0.0, limits=None):
     """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them; ``ref_joint_vel`` (N, B, 3)
     defaults to zero (damping toward rest); ``prev`` = (q, angle, vel, valid) of the previous frame (default:
-    none valid)."""
+    none valid); ``limits`` = (lower, upper), each (B, 3) [rad] (default: none)."""
     world_count, body_count = action.shape[:2]
     joint_f = np.zeros(world_count * dof_count)
     torque = np.zeros((world_count, body_count, 3))
@@ -29,6 +29,8 @@ def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd
         ref_joint_vel = np.zeros((world_count, body_count, 3))
     if prev is None:
         prev = (ref_joint_q, ref_joint_angle, ref_joint_vel, np.zeros(world_count, dtype=int))
+    if limits is None:
+        limits = (np.full((body_count, 3), -np.inf), np.full((body_count, 3), np.inf))
     for w in range(world_count):
         for b in range(body_count):
             q_ref, angle_ref, vel_ref = blended_reference(
@@ -41,14 +43,15 @@ def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd
             if joint_type[b] == JOINT_SPHERICAL:
                 q = joint_q[qs:qs + 4]
                 omega = joint_qd[ds:ds + 3]
-                q_target = quat_mul(quat_from_rotvec(action[w, b]), q_ref)
+                rotvec = quat_to_rotvec(quat_mul(quat_from_rotvec(action[w, b]), q_ref))
+                q_target = quat_from_rotvec(np.clip(rotvec, limits[0][b], limits[1][b]))
                 error = quat_to_rotvec(quat_mul(q_target, quat_conj(q)))
                 spring = np.clip(gp * error, -limit, limit) + gd * vel_ref
                 tau = spring - gd * omega
                 joint_f[ds:ds + 3] = spring if damping_in_solver else tau
                 torque[w, b] = tau
             elif joint_type[b] == JOINT_REVOLUTE:
-                target = angle_ref + action[w, b, 0]
+                target = np.clip(angle_ref + action[w, b, 0], limits[0][b, 0], limits[1][b, 0])
                 spring = np.clip(gp * (target - joint_q[qs]), -limit, limit) + gd * vel_ref[0]
                 tau = spring - gd * joint_qd[ds]
                 joint_f[ds] = spring if damping_in_solver else tau

@@ -136,6 +136,24 @@ def joint_axes() -> np.ndarray:
     return np.array([j.axis for j in SKELETON], dtype=np.float32)
 
 
+def joint_limits(revolute_as_spherical: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis joint limits [rad] per body, (lower, upper), each shape (body_count, 3).
+
+    Spherical joints: the limits of the rotation vector's parent-frame x, y, z components; revolute joints:
+    the hinge angle in x (y, z zero). The root, and hinges made spherical, get ±π (no limit).
+    """
+    lower = np.full((BODY_COUNT, 3), -np.pi)
+    upper = np.full((BODY_COUNT, 3), np.pi)
+    for i, spec in enumerate(SKELETON):
+        if spec.joint_type == JOINT_SPHERICAL:
+            limits = np.deg2rad(np.array(spec.limit_deg, dtype=np.float64))
+            lower[i], upper[i] = np.maximum(limits[:, 0], -np.pi), np.minimum(limits[:, 1], np.pi)
+        elif spec.joint_type == JOINT_REVOLUTE and not revolute_as_spherical:
+            lower[i], upper[i] = 0.0, 0.0
+            lower[i, 0], upper[i, 0] = np.deg2rad(spec.limit_deg)
+    return lower.astype(np.float32), upper.astype(np.float32)
+
+
 def rest_directions() -> np.ndarray:
     """Bone direction per body in the T-pose, shape (body_count, 3)."""
     return np.array([j.rest_direction for j in SKELETON], dtype=np.float32)

@@ -31,6 +31,7 @@ from shapeverse_warp.body.skeleton import (
     JOINT_SPHERICAL,
     SKELETON,
     joint_axes,
+    joint_limits,
     joint_types,
 )
 from shapeverse_warp.errors import ConfigError
@@ -111,6 +112,8 @@ class ControlConfig:
             instead of explicitly in joint_f; the reported torque includes it either way.
         action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
         action_clip: clip raw actions to [-action_clip, action_clip].
+        clamp_targets_to_limits: clamp every PD target (reference plus action) into the skeleton's joint
+            limits (rotation-vector components for ball joints, which get no limits in the solver).
         interpolate_reference: move the PD reference through the frame, from the previous frame's to this
             frame's (slerp; reached at the last substep), instead of holding the frame's end target for
             every substep, which leaves moving joints about half a frame behind at any gains.
@@ -121,6 +124,7 @@ class ControlConfig:
     damping_in_solver: bool = True
     action_scale: float = 0.5
     action_clip: float = 1.0
+    clamp_targets_to_limits: bool = True
     interpolate_reference: bool = True
 
     def group_gains(self) -> dict:
@@ -342,6 +346,11 @@ class CharacterWorlds:
         self._prev_joint_angle = wp.zeros((n, bc), dtype=float, device=dev)
         self._prev_joint_vel = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self._prev_valid = wp.zeros(n, dtype=int, device=dev)
+        lower, upper = joint_limits(self.cfg.revolute_as_spherical)
+        if not self.control_cfg.clamp_targets_to_limits:
+            lower, upper = np.full_like(lower, -1.0e6), np.full_like(upper, 1.0e6)
+        self._limit_lower = wp.array(lower, dtype=wp.vec3, device=dev)
+        self._limit_upper = wp.array(upper, dtype=wp.vec3, device=dev)
         self.torque = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.hold_mask = wp.zeros(n, dtype=int, device=dev)
         self.hold_coords = wp.zeros((n, 7), dtype=float, device=dev)
@@ -537,7 +546,8 @@ class CharacterWorlds:
                     self.kp, self.kd, self.torque_limit, int(self.control_cfg.damping_in_solver),
                     self.state.joint_q, self.state.joint_qd, self.ref_joint_q, self.ref_joint_angle,
                     self.ref_joint_vel, self._prev_joint_q, self._prev_joint_angle, self._prev_joint_vel,
-                    self._prev_valid, float(blend), float(self.frame_dt), self.action],
+                    self._prev_valid, float(blend), float(self.frame_dt), self._limit_lower, self._limit_upper,
+                    self.action],
             outputs=[self.control.joint_f, self.torque],
             device=self.device,
         )
