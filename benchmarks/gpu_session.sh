@@ -2,7 +2,12 @@
 # Every GPU step of a session in one call, on a machine prepared as ../shared/GPU.md describes (wheels
 # staged into /tmp/site, /tmp/wh/env.sh written). Logs and result lines go to $OUT (or ./gpu-out).
 #
-#   bash benchmarks/gpu_session.sh [tests|bench|train|eval|all]   (default: all = tests + bench)
+#   bash benchmarks/gpu_session.sh [tests|bench|settings|envbench|train|eval|all]   (default: all = tests + bench)
+#
+# One mode per device call (each stays under the 10-minute limit of a call): tests (CUDA kernel tests), bench
+# (β → capsules, retarget FK, raw physics with the nv_humanoid anchor), settings (tracking cost vs speed of
+# physics settings at 8192 worlds), envbench (full env step vs raw, PPO samples/s), train (time-to-quality,
+# resumes across calls), eval (success and MPJPE per body of the latest time-to-quality checkpoint).
 #
 # Notes for that machine: it has no package index, and an editable install through its own setuptools does
 # not map kernels/ onto shapeverse_warp.kernels, so the script puts the source tree on PYTHONPATH with a
@@ -36,11 +41,19 @@ if [[ $what == bench || $what == all ]]; then
   timeout 120 python benchmarks/body_batch.py > "$out/body_batch.txt" 2>&1
   timeout 120 python benchmarks/retarget_fk.py > "$out/retarget_fk.txt" 2>&1
   timeout 300 python benchmarks/sim_throughput.py --device cuda:0 > "$out/sim_throughput.txt" 2>&1
-  timeout 300 python benchmarks/physics_settings.py --device cuda:0 --envs 8192 \
-    --settings substeps4 substeps2 substeps2_no_self_collision > "$out/physics_settings.txt" 2>&1
-  timeout 300 python benchmarks/env_throughput.py --device cuda:0 > "$out/env_throughput.txt" 2>&1
-  timeout 200 python benchmarks/train_throughput.py --envs 4096 8192 --iterations 5 > "$out/train_throughput.txt" 2>&1
   grep -h '^{' "$out"/*.txt | cut -c1-200
+fi
+
+if [[ $what == settings ]]; then
+  timeout 540 python benchmarks/physics_settings.py --device cuda:0 --envs 8192 \
+    --settings substeps4 substeps2 substeps2_no_self_collision > "$out/physics_settings.txt" 2>&1
+  grep -h '^{' "$out/physics_settings.txt" | cut -c1-300
+fi
+
+if [[ $what == envbench ]]; then
+  timeout 300 python benchmarks/env_throughput.py --device cuda:0 > "$out/env_throughput.txt" 2>&1
+  timeout 240 python benchmarks/train_throughput.py --envs 4096 8192 --iterations 5 > "$out/train_throughput.txt" 2>&1
+  grep -h '^{' "$out/env_throughput.txt" "$out/train_throughput.txt" | cut -c1-200
 fi
 
 if [[ $what == train ]]; then
