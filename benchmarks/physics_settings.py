@@ -29,7 +29,7 @@ import warp as wp
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
-# Each setting spells out what it changes from SimConfig's defaults (2 substeps, 20 / 10 iterations, self-collision).
+# Each setting spells out what it changes from SimConfig's defaults (4 substeps, 20 / 10 iterations, self-collision).
 SETTINGS = {
     "substeps4": {"substeps": 4},
     "substeps4_iter10": {"substeps": 4, "iterations": 10, "ls_iterations": 5},

@@ -52,8 +52,8 @@ class RewardConfig:
     weights: tuple = (0.65, 0.1, 0.15, 0.1)
     scales: tuple = (2.0, 0.1, 40.0, 10.0)
     # Measured by scripts/calibrate_energy_k.py (base body, walk, root held on the reference, zero actions,
-    # one cycle, 2 substeps, CPU): mean Σ_J ‖m_J τ_J‖² = 7.03e6 (kg N m)², k = ln 2 / mean = 9.85e-8; docs/REWARD.md.
-    energy_k: float = 9.85e-8
+    # one cycle, 4 substeps, CPU): mean Σ_J ‖m_J τ_J‖² = 6.59e6 (kg N m)², k = ln 2 / mean = 1.05e-7; docs/REWARD.md.
+    energy_k: float = 1.05e-7
     theta_scale: float = 0.1
     theta_max: float = 0.5
 

@@ -62,7 +62,7 @@ class SimConfig:
     """
 
     fps: float = 60.0
-    substeps: int = 2
+    substeps: int = 4
     solver: str = "mujoco_warp"
     iterations: int = 20
     ls_iterations: int = 10
