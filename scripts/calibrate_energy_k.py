@@ -15,6 +15,7 @@ It prints k and one JSON line with the statistics.
 
     python scripts/calibrate_energy_k.py                     # held root, one cycle after warm-up
     python scripts/calibrate_energy_k.py --mode free --device cuda:0
+    python scripts/calibrate_energy_k.py --substeps 2
 """
 
 from __future__ import annotations
@@ -31,15 +32,18 @@ import warp as wp
 
 from shapeverse_warp.env.factory import make_env
 from shapeverse_warp.env.imitation_env import EnvConfig
+from shapeverse_warp.sim.world import SimConfig
 
 
 def measure_energy(body: str = "base", motion: str = "walk", mode: str = "held", device: str = "cpu",
-                   warmup_frames: int = 30, cycles: float = 1.0, free_frames: int = 15) -> dict:
+                   warmup_frames: int = 30, cycles: float = 1.0, free_frames: int = 15,
+                   substeps: int | None = None) -> dict:
     """Runs the tracking and returns the per-frame energies E [(kg N m)²] and their statistics."""
     if mode not in ("held", "free"):
         raise ValueError(f"--mode: expected 'held' or 'free', got {mode!r}")
     cfg = EnvConfig(num_envs=1, random_start=False, early_termination=False, max_episode_length=10**6)
-    env = make_env([body], motion, cfg, device=device)
+    sim_cfg = SimConfig() if substeps is None else SimConfig(substeps=substeps)
+    env = make_env([body], motion, cfg, sim_cfg=sim_cfg, device=device)
     env.reset()
     m_j = env.bodies.subtree_mass[0]  # (B,) [kg]
     sim = env.sim
@@ -90,10 +94,11 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup-frames", type=int, default=30, help="held mode: frames before measuring")
     parser.add_argument("--cycles", type=float, default=1.0, help="held mode: clip cycles measured")
     parser.add_argument("--free-frames", type=int, default=15, help="free mode: frames measured from reset")
+    parser.add_argument("--substeps", type=int, default=None, help="physics substeps (default: SimConfig's)")
     args = parser.parse_args(argv)
     wp.config.log_level = logging.WARNING  # silence per-module load messages
     result = measure_energy(args.body, args.motion, args.mode, args.device, args.warmup_frames, args.cycles,
-                            args.free_frames)
+                            args.free_frames, args.substeps)
     print(f"energy_k = {result['energy_k']:.4e}  (mean E = {result['energy_mean']:.4e} (kg N m)^2 over "
           f"{result['frames']} frames, mode {result['mode']})")
     print(json.dumps(result, sort_keys=True))
