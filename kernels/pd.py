@@ -74,6 +74,7 @@ def pd_joint_torque(
     ref_vel: wp.vec3,
     limit_lower: wp.vec3,
     limit_upper: wp.vec3,
+    feedforward: wp.vec3,
     action: wp.array2d(dtype=wp.vec3),
     joint_f_out: wp.array(dtype=float),
     torque_out: wp.array2d(dtype=wp.vec3),
@@ -81,7 +82,8 @@ def pd_joint_torque(
     """PD torque of one joint toward the reference ``ref_q`` (spherical) / ``ref_angle`` (revolute) plus the
     action; ``ref_vel`` is the reference joint velocity the damping tracks (parent frame [rad/s]; hinges use
     its x component), the target clamped to ``[limit_lower, limit_upper]`` (rotation-vector components, or the
-    hinge angle in x). The ``kd * ref_vel`` feed-forward is always explicit: it does not depend on the state,
+    hinge angle in x), plus the state-independent ``feedforward`` torque (parent frame; hinges: x) inside the
+    torque limit. The ``kd * ref_vel`` feed-forward is always explicit: it does not depend on the state,
     so it cannot destabilize the step."""
     jtype = joint_type[body]
     qs = world * coord_count + coord_start[body]
@@ -96,7 +98,7 @@ def pd_joint_torque(
         q_target = quat_from_rotvec(wp.vec3(wp.clamp(target_rotvec[0], limit_lower[0], limit_upper[0]),
                                             wp.clamp(target_rotvec[1], limit_lower[1], limit_upper[1]),
                                             wp.clamp(target_rotvec[2], limit_lower[2], limit_upper[2])))
-        spring = clamp_vec3(gain_p * spherical_error(q, q_target), limit) + gain_d * ref_vel
+        spring = clamp_vec3(gain_p * spherical_error(q, q_target) + feedforward, limit) + gain_d * ref_vel
         tau = spring - gain_d * omega
         applied = tau
         if damping_in_solver != 0:
@@ -106,7 +108,8 @@ def pd_joint_torque(
         torque_out[world, body] = tau
     elif jtype == JOINT_REVOLUTE:
         angle_target = wp.clamp(ref_angle + action[world, body][0], limit_lower[0], limit_upper[0])
-        hinge_spring = wp.clamp(gain_p * (angle_target - joint_q[qs]), -limit, limit) + gain_d * ref_vel[0]
+        hinge_push = gain_p * (angle_target - joint_q[qs]) + feedforward[0]
+        hinge_spring = wp.clamp(hinge_push, -limit, limit) + gain_d * ref_vel[0]
         hinge_tau = hinge_spring - gain_d * joint_qd[ds]
         hinge_applied = hinge_tau
         if damping_in_solver != 0:
@@ -172,6 +175,7 @@ def pd_torque_kernel(
     frame_dt: float,
     limit_lower: wp.array(dtype=wp.vec3),
     limit_upper: wp.array(dtype=wp.vec3),
+    feedforward: wp.array2d(dtype=wp.vec3),
     action: wp.array2d(dtype=wp.vec3),
     # Out:
     joint_f_out: wp.array(dtype=float),
@@ -179,14 +183,15 @@ def pd_torque_kernel(
 ):
     """PD toward the reference (blended between the previous frame's and this frame's by ``blend``) plus the
     action, clamped into the joint limits (B,), with damping toward the reference joint velocity (N, B)
-    [rad/s]: ``τ = kp·e + kd·(ω_ref − ω)`` (zero velocities: plain PD, damping toward rest)."""
+    [rad/s] and a feed-forward torque (N, B) (gravity compensation, or zeros):
+    ``τ = clamp(kp·e + τ_ff) + kd·(ω_ref − ω)`` (zero velocities: plain PD, damping toward rest)."""
     world, body = wp.tid()
     q_ref, angle_ref, vel_ref = blended_reference(world, body, ref_joint_q, ref_joint_angle, ref_joint_vel,
                                                   prev_joint_q, prev_joint_angle, prev_joint_vel, prev_valid, blend,
                                                   frame_dt)
     pd_joint_torque(world, body, joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
                     damping_in_solver, joint_q, joint_qd, q_ref, angle_ref, vel_ref, limit_lower[body],
-                    limit_upper[body], action, joint_f_out, torque_out)
+                    limit_upper[body], feedforward[world, body], action, joint_f_out, torque_out)
 
 
 @wp.kernel
@@ -215,3 +220,50 @@ def invalidate_reference_kernel(world_mask: wp.array(dtype=int), prev_valid: wp.
     world = wp.tid()
     if world_mask[world] != 0:
         prev_valid[world] = 0
+
+
+@wp.kernel
+def gravity_compensation_kernel(
+    # Model:
+    joint_type: wp.array(dtype=int),
+    joint_axis: wp.array(dtype=wp.vec3),
+    parents: wp.array(dtype=int),
+    subtree: wp.array2d(dtype=int),
+    body_mass: wp.array2d(dtype=float),
+    body_com: wp.array2d(dtype=wp.vec3),
+    gravity: wp.vec3,
+    # State in:
+    body_q: wp.array(dtype=wp.transform),
+    # Out:
+    feedforward_out: wp.array2d(dtype=wp.vec3),
+):
+    """Joint torque that holds each joint's subtree against gravity in the current pose.
+
+    For joint J (at the origin of its child body's frame), with m and c the mass and world COM of the bodies
+    it carries (``subtree[J, i] = 1``): ``τ = −(c − p_J) × (m · gravity)``, the torque the joint must apply
+    to its child side to cancel gravity's. Ball joints get it in the parent body's frame (the frame of
+    ``joint_f``), hinges its component along the hinge axis (parent frame; in x); the root gets zero. Exact
+    for a held root; with a free root it is the usual fixed-base approximation.
+    """
+    world, body = wp.tid()
+    body_count = feedforward_out.shape[1]
+    jtype = joint_type[body]
+    if jtype != JOINT_SPHERICAL and jtype != JOINT_REVOLUTE:
+        feedforward_out[world, body] = wp.vec3(0.0, 0.0, 0.0)
+        return
+    base = world * body_count
+    pivot = wp.transform_get_translation(body_q[base + body])
+    mass = wp.float32(0.0)
+    moment = wp.vec3(0.0, 0.0, 0.0)
+    for i in range(body_count):
+        if subtree[body, i] != 0:
+            m = body_mass[world, i]
+            mass += m
+            moment += m * wp.transform_point(body_q[base + i], body_com[world, i])
+    com = moment / wp.max(mass, 1.0e-12)
+    tau_world = -wp.cross(com - pivot, mass * gravity)
+    tau_parent = wp.quat_rotate_inv(wp.transform_get_rotation(body_q[base + parents[body]]), tau_world)
+    if jtype == JOINT_SPHERICAL:
+        feedforward_out[world, body] = tau_parent
+    else:
+        feedforward_out[world, body] = wp.vec3(wp.dot(tau_parent, joint_axis[body]), 0.0, 0.0)

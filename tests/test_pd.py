@@ -67,21 +67,25 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
     lower = np.where(rng.uniform(size=(BODY_COUNT, 3)) < 0.5, -0.3, -1.0e6)
     upper = np.where(rng.uniform(size=(BODY_COUNT, 3)) < 0.5, 0.3, 1.0e6)
     inputs += [wp.array(lower.astype(f32), dtype=wp.vec3), wp.array(upper.astype(f32), dtype=wp.vec3)]
+    feedforward = rng.normal(scale=50.0, size=(world_count, BODY_COUNT, 3))
+    inputs.append(wp.array(feedforward.astype(f32), dtype=wp.vec3))
     inputs.append(wp.array(action.astype(f32), dtype=wp.vec3))
     wp.launch(kpd.pd_torque_kernel, dim=(world_count, BODY_COUNT), inputs=inputs, outputs=[joint_f, torque])
     want_f, want_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
-                                     ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper))
+                                     ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper),
+                                     feedforward)
     got_f, got_tau = joint_f.numpy(), torque.numpy()
     assert np.isfinite(got_f).all() and np.isfinite(got_tau).all()
     np.testing.assert_allclose(got_f, want_f, rtol=1e-4, atol=2e-3)
     np.testing.assert_allclose(got_tau, want_tau, rtol=1e-4, atol=2e-3)
     # Some springs clip at their limit: without limits the twin's answer differs.
     free_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, np.full_like(limit, 1e9), damping_in_solver, joint_q,
-                              joint_qd, ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper))
+                              joint_qd, ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper),
+                              feedforward)
     assert not np.allclose(free_f, want_f)
     # Some targets are clamped into their limits: without limits the twin's answer differs.
     unlimited_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
-                                   ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt)
+                                   ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, None, feedforward)
     assert not np.allclose(unlimited_f, want_f)
 
 
@@ -120,7 +124,7 @@ def test_reference_target_travels_through_the_frame(device, previous_valid):
                       array([[rotation(previous_angle), [0, 0, 0, 1]]], wp.quat), array([[0.0, previous_angle]]),
                       array(velocity, wp.vec3), wp.array([int(previous_valid)], dtype=int, device=device),
                       b, frame_dt, array(np.full((2, 3), -1.0e6), wp.vec3), array(np.full((2, 3), 1.0e6), wp.vec3),
-                      wp.zeros((1, 2), dtype=wp.vec3, device=device)])
+                      wp.zeros((1, 2), dtype=wp.vec3, device=device), wp.zeros((1, 2), dtype=wp.vec3, device=device)])
         torques.append(torque.numpy()[0])
     np.testing.assert_allclose(torques[0], 0.0, atol=5e-3)
     np.testing.assert_allclose(np.linalg.norm(torques[1], axis=1), kp * omega * (1.0 - blend) * frame_dt, rtol=1e-3)
@@ -172,7 +176,7 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
     for k in range(steps):
         wp.launch(kpd.pd_torque_kernel, dim=(1, 1),
                   inputs=[*inputs, state.joint_q, state.joint_qd, ref_q, ref_angle, ref_vel, ref_q, ref_angle,
-                          ref_vel, no_previous, 1.0, dt, no_limit_lower, no_limit_upper, action],
+                          ref_vel, no_previous, 1.0, dt, no_limit_lower, no_limit_upper, ref_vel, action],
                   outputs=[control.joint_f, torque])
         solver.step(state, state_next, control, None, dt)
         state, state_next = state_next, state
@@ -216,6 +220,7 @@ def test_targets_beyond_the_joint_limits_are_clamped(device):
                   array(identity, wp.quat), array([[0.0, 0.0]]), wp.zeros((1, 2), dtype=wp.vec3, device=device),
                   wp.zeros(1, dtype=int, device=device), 1.0, 1.0 / 60.0,
                   array(lower[[hip, knee]], wp.vec3), array(upper[[hip, knee]], wp.vec3),
+                  wp.zeros((1, 2), dtype=wp.vec3, device=device),
                   array([[[1.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]], wp.vec3)])  # 86° abduction, 29° hyperextension
     got = torque.numpy()[0]
     np.testing.assert_allclose(got[0], [kp * np.deg2rad(60.0), 0.0, 0.0], rtol=1e-4, atol=1e-3)

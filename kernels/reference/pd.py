@@ -2,7 +2,15 @@
 
 import numpy as np
 
-from shapeverse_warp.kernels.reference.math import quat_conj, quat_from_rotvec, quat_mul, quat_slerp, quat_to_rotvec
+from shapeverse_warp.kernels.reference.math import (
+    quat_conj,
+    quat_from_rotvec,
+    quat_mul,
+    quat_rotate,
+    quat_rotate_inv,
+    quat_slerp,
+    quat_to_rotvec,
+)
 
 JOINT_FREE, JOINT_SPHERICAL, JOINT_REVOLUTE = 0, 1, 2
 
@@ -18,10 +26,11 @@ def blended_reference(ref_q, ref_angle, ref_vel, prev_q, prev_angle, prev_vel, p
 
 def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
               damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action, ref_joint_vel=None,
-              prev=None, blend=1.0, frame_dt=0.0, limits=None):
+              prev=None, blend=1.0, frame_dt=0.0, limits=None, feedforward=None):
     """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them; ``ref_joint_vel`` (N, B, 3)
     defaults to zero (damping toward rest); ``prev`` = (q, angle, vel, valid) of the previous frame (default:
-    none valid); ``limits`` = (lower, upper), each (B, 3) [rad] (default: none)."""
+    none valid); ``limits`` = (lower, upper), each (B, 3) [rad] (default: none); ``feedforward`` (N, B, 3)
+    [N m] (default: zero)."""
     world_count, body_count = action.shape[:2]
     joint_f = np.zeros(world_count * dof_count)
     torque = np.zeros((world_count, body_count, 3))
@@ -29,6 +38,8 @@ def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd
         ref_joint_vel = np.zeros((world_count, body_count, 3))
     if prev is None:
         prev = (ref_joint_q, ref_joint_angle, ref_joint_vel, np.zeros(world_count, dtype=int))
+    if feedforward is None:
+        feedforward = np.zeros((world_count, body_count, 3))
     if limits is None:
         limits = (np.full((body_count, 3), -np.inf), np.full((body_count, 3), np.inf))
     for w in range(world_count):
@@ -46,16 +57,35 @@ def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd
                 rotvec = quat_to_rotvec(quat_mul(quat_from_rotvec(action[w, b]), q_ref))
                 q_target = quat_from_rotvec(np.clip(rotvec, limits[0][b], limits[1][b]))
                 error = quat_to_rotvec(quat_mul(q_target, quat_conj(q)))
-                spring = np.clip(gp * error, -limit, limit) + gd * vel_ref
+                spring = np.clip(gp * error + feedforward[w, b], -limit, limit) + gd * vel_ref
                 tau = spring - gd * omega
                 joint_f[ds:ds + 3] = spring if damping_in_solver else tau
                 torque[w, b] = tau
             elif joint_type[b] == JOINT_REVOLUTE:
                 target = np.clip(angle_ref + action[w, b, 0], limits[0][b, 0], limits[1][b, 0])
-                spring = np.clip(gp * (target - joint_q[qs]), -limit, limit) + gd * vel_ref[0]
+                spring = np.clip(gp * (target - joint_q[qs]) + feedforward[w, b, 0], -limit, limit) + gd * vel_ref[0]
                 tau = spring - gd * joint_qd[ds]
                 joint_f[ds] = spring if damping_in_solver else tau
                 torque[w, b] = [tau, 0.0, 0.0]
             else:
                 joint_f[ds:ds + 6] = 0.0
     return joint_f, torque
+
+
+def gravity_compensation(joint_type, joint_axis, parents, subtree, body_mass, body_com, gravity, body_pos, body_quat):
+    """Returns the (N, B, 3) feed-forward ``gravity_compensation_kernel`` writes; body frames given as
+    positions (N, B, 3) and rotations (N, B, 4)."""
+    world_count, body_count = body_mass.shape
+    out = np.zeros((world_count, body_count, 3))
+    com_world = body_pos + quat_rotate(body_quat, body_com)
+    for w in range(world_count):
+        for j in range(body_count):
+            if joint_type[j] not in (JOINT_SPHERICAL, JOINT_REVOLUTE):
+                continue
+            members = np.flatnonzero(subtree[j])
+            m = body_mass[w, members].sum()
+            c = (body_mass[w, members, None] * com_world[w, members]).sum(0) / m
+            tau = -np.cross(c - body_pos[w, j], m * np.asarray(gravity))
+            tau_parent = quat_rotate_inv(body_quat[w, parents[j]], tau)
+            out[w, j] = tau_parent if joint_type[j] == JOINT_SPHERICAL else [tau_parent @ joint_axis[j], 0.0, 0.0]
+    return out

@@ -112,6 +112,9 @@ class ControlConfig:
             instead of explicitly in joint_f; the reported torque includes it either way.
         action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
         action_clip: clip raw actions to [-action_clip, action_clip].
+        gravity_compensation: add to every joint the torque that holds its subtree against gravity in the
+            current pose (exact with the root held; off by default: the paper's policy learns to carry its
+            weight).
         clamp_targets_to_limits: clamp every PD target (reference plus action) into the skeleton's joint
             limits (rotation-vector components for ball joints, which get no limits in the solver).
         interpolate_reference: move the PD reference through the frame, from the previous frame's to this
@@ -124,6 +127,7 @@ class ControlConfig:
     damping_in_solver: bool = True
     action_scale: float = 0.5
     action_clip: float = 1.0
+    gravity_compensation: bool = False
     clamp_targets_to_limits: bool = True
     interpolate_reference: bool = True
 
@@ -247,7 +251,8 @@ class CharacterWorlds:
         ground_cfg = newton.ModelBuilder.ShapeConfig(mu=self.cfg.friction, density=0.0)
         builder.add_ground_plane(cfg=ground_cfg)
         self.model = builder.finalize(device=self.device)
-        self.model.set_gravity((0.0, 0.0, -9.81))
+        self.gravity = (0.0, 0.0, -9.81)
+        self.model.set_gravity(self.gravity)
         self._layout()
         self._allocate()
         self.set_bodies(bodies, base_subtree_mass=base_subtree_mass, notify=False)
@@ -351,6 +356,17 @@ class CharacterWorlds:
             lower, upper = np.full_like(lower, -1.0e6), np.full_like(upper, 1.0e6)
         self._limit_lower = wp.array(lower, dtype=wp.vec3, device=dev)
         self._limit_upper = wp.array(upper, dtype=wp.vec3, device=dev)
+        # Gravity compensation: the bodies each joint carries (subtree[j, i] = 1), and the torques (N, B).
+        subtree = np.zeros((bc, bc), dtype=np.int32)
+        for i in range(bc):
+            j = i
+            while j >= 0:
+                subtree[j, i] = 1
+                j = BODY_PARENTS[j]
+        self._subtree = wp.array(subtree, dtype=int, device=dev)
+        self._parents = wp.array(np.maximum(BODY_PARENTS, 0).astype(np.int32), dtype=int, device=dev)
+        self._body_mass = wp.zeros((n, bc), dtype=float, device=dev)
+        self.feedforward = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.torque = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.hold_mask = wp.zeros(n, dtype=int, device=dev)
         self.hold_coords = wp.zeros((n, 7), dtype=float, device=dev)
@@ -400,6 +416,7 @@ class CharacterWorlds:
         model.body_inv_inertia.assign(np.linalg.inv(inertia.astype(np.float64)).astype(np.float32))
         model.body_com.assign(bodies.com.reshape(-1, 3).astype(np.float32))
         self.body_com.assign(bodies.com.astype(np.float32))
+        self._body_mass.assign(bodies.mass.astype(np.float32))
         self.root_com.assign(bodies.com[:, 0].astype(np.float32))
 
         x_p = model.joint_X_p.numpy().reshape(n, bc, 7)
@@ -539,6 +556,11 @@ class CharacterWorlds:
     def _pd(self, substep: int):
         # Substep k acts until (k + 1)·dt into the frame; the reference given is the frame's end.
         blend = (substep + 1) / self.cfg.substeps if self.control_cfg.interpolate_reference else 1.0
+        if self.control_cfg.gravity_compensation:
+            wp.launch(pd_kernels.gravity_compensation_kernel, dim=(self.world_count, self.body_count),
+                      inputs=[self.joint_type, self.joint_axis, self._parents, self._subtree, self._body_mass,
+                              self.body_com, wp.vec3(*self.gravity), self.state.body_q],
+                      outputs=[self.feedforward], device=self.device)
         wp.launch(
             pd_kernels.pd_torque_kernel,
             dim=(self.world_count, self.body_count),
@@ -547,7 +569,7 @@ class CharacterWorlds:
                     self.state.joint_q, self.state.joint_qd, self.ref_joint_q, self.ref_joint_angle,
                     self.ref_joint_vel, self._prev_joint_q, self._prev_joint_angle, self._prev_joint_vel,
                     self._prev_valid, float(blend), float(self.frame_dt), self._limit_lower, self._limit_upper,
-                    self.action],
+                    self.feedforward, self.action],
             outputs=[self.control.joint_f, self.torque],
             device=self.device,
         )
