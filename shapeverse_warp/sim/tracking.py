@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from shapeverse_warp.body.skeleton import BODY_COUNT, JOINT_REVOLUTE, joint_axes, joint_types
-from shapeverse_warp.kernels.reference.math import quat_twist_angle
+from shapeverse_warp.body.skeleton import BODY_COUNT
+from shapeverse_warp.kernels import imitation as imitation_kernels
 from shapeverse_warp.sim.world import DEFAULT_GAINS, CharacterWorlds, ControlConfig, SimConfig
 
 
@@ -51,22 +51,15 @@ def track_reference(bodies, motion="walk", sim_cfg: SimConfig | None = None,
     clip = load_motion(motion) if isinstance(motion, str) else motion
     reference = ReferenceMotion(clip, bodies, device=device)
     ref_state = reference.allocate_state(n)
-    hinges = np.flatnonzero(joint_types(worlds.cfg.revolute_as_spherical) == JOINT_REVOLUTE)
-    axes = joint_axes().astype(np.float64)
 
     def load_reference(time):
         reference.evaluate(wp.full(n, time, dtype=float, device=device), ref_state)
-        ref = ref_state.numpy()
-        angle = np.zeros((n, BODY_COUNT))
-        for b in hinges:
-            angle[:, b] = quat_twist_angle(ref["joint_q"][:, b], axes[b])
-        velocity = ref["joint_ang_vel"].copy()  # damping tracks the reference velocity (hinges: axis part as x)
-        velocity[:, hinges] = 0.0
-        velocity[:, hinges, 0] = np.einsum("nbk,bk->nb", ref["joint_ang_vel"][:, hinges], axes[hinges])
-        wp.copy(worlds.ref_joint_q, ref_state.joint_q)
-        worlds.ref_joint_vel.assign(velocity.astype(np.float32))
-        worlds.ref_joint_angle.assign(angle.astype(np.float32))
+        # The env's own PD targets: local rotations, hinge angles, reference joint velocities.
+        wp.launch(imitation_kernels.reference_targets_kernel, dim=(n, BODY_COUNT),
+                  inputs=[worlds.joint_type, worlds.joint_axis, ref_state.joint_q, ref_state.joint_ang_vel],
+                  outputs=[worlds.ref_joint_q, worlds.ref_joint_angle, worlds.ref_joint_vel], device=device)
         worlds.action.zero_()
+        ref = ref_state.numpy()
         coords = np.concatenate([ref["body_pos"][:, 0], ref["body_quat"][:, 0]], axis=1)
         worlds.hold_coords.assign(coords.astype(np.float32))
         return ref
