@@ -215,6 +215,8 @@ class CharacterWorlds:
             use the axis component as x), shape (N, B); zeros (the default) damp toward rest.
         action: PD target offsets [rad] (axis-angle for ball joints, x component for hinges), (N, B).
         torque: last substep's joint torques [N m] (ball: parent frame; hinge: x component), (N, B).
+        feedforward: torques added to the PD inside the torque limit [N m] (same frames), (N, B); the
+            gravity compensation of the current substep when ``ControlConfig.gravity_compensation``, else zero.
         kp, kd, torque_limit: per-world gains, shape (N, B).
         hold_mask: worlds whose root is pinned at ``hold_coords`` (N,) int; hold_coords (N, 7). Set both
             with :meth:`set_root_hold`, which also makes the held roots kinematic in the solver.
