@@ -19,13 +19,11 @@ import argparse
 import dataclasses
 import datetime
 import json
-import platform
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 import warp as wp
+from sim_throughput import _time, _versions  # same directory: the runner puts it on sys.path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -42,15 +40,6 @@ SETTINGS = {
 }
 
 
-def _versions():
-    import mujoco
-    import mujoco_warp
-    import newton
-
-    return {"warp": wp.__version__, "newton": newton.__version__, "mujoco": mujoco.__version__,
-            "mujoco_warp": getattr(mujoco_warp, "__version__", "?"), "python": platform.python_version()}
-
-
 def measure(name, overrides, device, envs, seconds, frames, repeats):
     from shapeverse_warp.body.select import resolve_bodies
     from shapeverse_warp.body.shape_space import bodies_from_betas
@@ -65,14 +54,7 @@ def measure(name, overrides, device, envs, seconds, frames, repeats):
     worlds = CharacterWorlds(bodies, sim_cfg, device=device)
     warm = track_reference(bodies, "walk", seconds=0.5, worlds=worlds)
     worlds.set_root_hold(np.ones(envs))  # keep tracking the last reference frame with the roots held
-    times = []
-    for _ in range(repeats):
-        wp.synchronize_device(worlds.device)
-        start = time.perf_counter()
-        for _ in range(frames):
-            worlds.step()
-        wp.synchronize_device(worlds.device)
-        times.append(time.perf_counter() - start)
+    seconds_per_run = _time(worlds.step, frames, repeats, worlds.device)
     worlds.read_state()
     sane = bool(np.isfinite(worlds.body_pos.numpy()).all() and np.isfinite(warm).all())
     return {
@@ -81,7 +63,7 @@ def measure(name, overrides, device, envs, seconds, frames, repeats):
         "device_name": wp.get_device(worlds.device).name, "envs": envs,
         "tracking_worst_cm": float(errors.max() * 100), "tracking_mean_cm": float(errors.mean() * 100),
         "tracking_worst_per_preset_cm": dict(zip(presets, (errors.max(axis=(0, 2)) * 100).round(2).tolist())),
-        "env_steps_per_s": envs * frames / statistics.median(times), "sane": sane, "versions": _versions(),
+        "env_steps_per_s": envs * frames / seconds_per_run, "sane": sane, "versions": _versions(),
         "date": datetime.date.today().isoformat(),
     }
 

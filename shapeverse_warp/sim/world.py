@@ -33,6 +33,7 @@ from shapeverse_warp.body.skeleton import (
     joint_axes,
     joint_limits,
     joint_types,
+    subtree_sum,
 )
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import pd as pd_kernels
@@ -359,13 +360,8 @@ class CharacterWorlds:
         self._limit_lower = wp.array(lower, dtype=wp.vec3, device=dev)
         self._limit_upper = wp.array(upper, dtype=wp.vec3, device=dev)
         # Gravity compensation: the bodies each joint carries (subtree[j, i] = 1), and the torques (N, B).
-        subtree = np.zeros((bc, bc), dtype=np.int32)
-        for i in range(bc):
-            j = i
-            while j >= 0:
-                subtree[j, i] = 1
-                j = BODY_PARENTS[j]
-        self._subtree = wp.array(subtree, dtype=int, device=dev)
+        subtree = subtree_sum(np.eye(bc)).T  # subtree[j, i] = 1 where body i hangs below (or is) body j
+        self._subtree = wp.array(subtree.astype(np.int32), dtype=int, device=dev)
         self._parents = wp.array(np.maximum(BODY_PARENTS, 0).astype(np.int32), dtype=int, device=dev)
         self._body_mass = wp.zeros((n, bc), dtype=float, device=dev)
         self.feedforward = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
