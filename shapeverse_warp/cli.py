@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
+import warnings
 
 from shapeverse_warp.errors import ShapeverseError
 
@@ -61,12 +63,67 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# A value that starts with "-" but is a number or a comma-separated list of numbers ("-0.9,1.7", "-inf").
+_NEGATIVE_VALUE = re.compile(r"-\s*(\d|\.\d|inf|nan)[^=\s]*", re.IGNORECASE)
+
+
+def _value_options(parser: argparse.ArgumentParser) -> set[str]:
+    """Option strings (of the parser and every subparser) that take exactly one value."""
+    options = set()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                options |= _value_options(sub)
+        elif action.option_strings and action.nargs is None and not isinstance(
+                action, (argparse._StoreConstAction, argparse._CountAction)):
+            options.update(action.option_strings)
+    return options
+
+
+def join_negative_values(argv: list[str], options: set[str]) -> list[str]:
+    """``--betas -0.9,1.7`` -> ``--betas=-0.9,1.7`` for options that take a value: argparse would take a
+    value starting with "-" for an option (only plain negative numbers like ``-1.7`` pass)."""
+    out: list[str] = []
+    index = 0
+    while index < len(argv):
+        arg = argv[index]
+        if (arg in options and index + 1 < len(argv) and arg.startswith("--")
+                and _NEGATIVE_VALUE.fullmatch(argv[index + 1])):
+            out.append(f"{arg}={argv[index + 1]}")
+            index += 2
+            continue
+        out.append(arg)
+        index += 1
+    return out
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
+def one_line_warnings() -> None:
+    """Print the package's own warnings as one ``warning: ...`` line (others keep Python's format)."""
+    from shapeverse_warp.errors import ShapeverseWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, ShapeverseWarning):
+            _one_line_warning(message, category, filename, lineno, file, line)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def main(argv: list[str] | None = None) -> int:
     from shapeverse_warp.entry import quiet_warp
 
     quiet_warp()
+    one_line_warnings()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parser.parse_args(join_negative_values(argv, _value_options(parser)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -29,3 +29,12 @@ class ExportError(ShapeverseError, ValueError):
 
 class AnalysisError(ShapeverseError, ValueError):
     """A rollout that cannot be analysed (missing field, wrong shape, non-finite values)."""
+
+
+class ShapeverseWarning(UserWarning):
+    """Base class of the package's warnings; the entry points print them as one ``warning: ...`` line."""
+
+
+class ShapeExtrapolationWarning(ShapeverseWarning):
+    """A body outside the population the shape space was fitted on: valid, but its capsules come from
+    extrapolating the regression."""

@@ -8,7 +8,7 @@ import pytest
 from shapeverse_warp.body.measure import betas_from_measurements
 from shapeverse_warp.body.presets import PRESETS
 from shapeverse_warp.body.select import bodies_from_args, resolve_bodies
-from shapeverse_warp.body.shape_space import BETA_LIMIT, GENDERS, ShapeSpace, bodies_from_betas
+from shapeverse_warp.body.shape_space import BETA_LIMIT, BETA_RANGE, GENDERS, ShapeSpace, bodies_from_betas
 from shapeverse_warp.errors import BodyError
 
 
@@ -75,6 +75,40 @@ def test_capsules_not_degenerate_in_supported_range():
 
 
 @pytest.mark.parametrize("gender", GENDERS)
+def test_wide_box_is_sane_and_reaches_adult_range(gender):
+    """Over the whole supported box (β0, β1 in BETA_RANGE) capsules stay non-degenerate and height / BMI
+    grow with β0 / β1; stature 1.45-2.05 m x BMI 16-45 is reachable, with a warning only outside the
+    fitted population."""
+    import warnings
+
+    from shapeverse_warp.errors import ShapeExtrapolationWarning
+
+    (low0, high0), (low1, high1) = BETA_RANGE
+    b0, b1 = np.meshgrid(np.linspace(low0, high0, 23), np.linspace(low1, high1, 15), indexing="ij")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ShapeExtrapolationWarning)
+        body = bodies_from_betas(np.stack([b0.ravel(), b1.ravel()], 1), gender=gender)
+    assert np.all(body.capsule_radius > 0.008) and np.all(body.mass > 0.02)
+    assert np.all(np.linalg.eigvalsh(body.inertia) > 0.0)
+    height = body.height().reshape(b0.shape)
+    bmi = (body.total_mass / body.height() ** 2).reshape(b0.shape)
+    assert np.all(np.diff(height, axis=0) > 0.0) and np.all(np.diff(bmi, axis=1) > 0.0)
+    for stature in (1.45, 2.05):
+        for target_bmi in (16.0, 45.0):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                beta = betas_from_measurements(stature, target_bmi * stature**2, gender=gender)
+                reached = bodies_from_betas(beta, gender=gender)
+            assert abs(reached.height()[0] - stature) < 2e-3
+            # 2.05 m and BMI 45 lie beyond every fitted population (men 1.44-1.99 m, women BMI <= 39.4).
+            warned = any(issubclass(w.category, ShapeExtrapolationWarning) for w in caught)
+            assert warned == (stature > 2.0 or target_bmi > 40.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ShapeExtrapolationWarning)
+        bodies_from_betas(betas_from_measurements(1.70, 65.0, gender=gender), gender=gender)
+
+
+@pytest.mark.parametrize("gender", GENDERS)
 def test_measurements_round_trip(gender):
     for height, mass in ((1.72, 105.0), (1.60, 50.0), (1.80, 80.0)):
         beta = betas_from_measurements(height, mass, gender=gender)
@@ -106,7 +140,8 @@ def test_unreachable_measurements_raise(kwargs, field):
 @pytest.mark.parametrize(
     "betas,needle",
     [([0.0, float("nan")], "nan"), ([float("inf"), 0.0], "inf"), ([0.5], "length 1"),
-     ([0.0] * 9, "length 9"), ([0.0, 3.5], "3.5"), ([[0.0, 0.0], [-4.0, 0.0]], "betas\\[1\\]\\[0\\]")],
+     ([0.0] * 9, "length 9"), ([0.0, 4.5], "4.5"), ([[0.0, 0.0], [-5.0, 0.0]], "betas\\[1\\]\\[0\\]"),
+     ([0.0, 0.0, 3.5], "betas\\[0\\]\\[2\\]: 3.5")],
 )
 def test_bad_betas_raise(betas, needle):
     with pytest.raises(BodyError, match=needle):

@@ -1,7 +1,8 @@
 """β from measurements: solve (β0, β1) so the body has a given height and mass (or BMI).
 
 Height is :meth:`BodyBatch.height` (rest-pose capsule extent) [m]; mass is the total mass [kg]. Solved by
-Newton's method on the shape space (two unknowns, two equations), starting from the reference-stats guess.
+Newton's method on the shape space (two unknowns, two equations), starting from the reference-stats guess,
+kept inside the supported box :data:`~shapeverse_warp.body.shape_space.BETA_RANGE`.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from shapeverse_warp.body.character import BodyBatch
-from shapeverse_warp.body.shape_space import BETA_LIMIT, GENDERS, ShapeSpace, default_shape_space
+from shapeverse_warp.body.shape_space import BETA_RANGE, GENDERS, ShapeSpace, default_shape_space
 from shapeverse_warp.body.skeleton import BODY_PARENTS
 from shapeverse_warp.errors import BodyError
 
@@ -50,7 +51,8 @@ def betas_from_measurements(height_m, mass_kg=None, bmi=None, gender="neutral",
         β, shape (2,), float64.
 
     Raises:
-        BodyError: bad values, or a body the shape space cannot reach within |β| ≤ 3.
+        BodyError: bad values, or a body the shape space cannot reach inside ``BETA_RANGE`` (the message
+            gives the reachable stature, and the reachable BMI at that stature).
     """
     space = space or default_shape_space()
     height = _positive("height", height_m)
@@ -63,7 +65,8 @@ def betas_from_measurements(height_m, mass_kg=None, bmi=None, gender="neutral",
     mu_h, sd_h, bmi_med, sd_ln = space.stats[g]
     target = np.array([height, mass])
     beta = np.array([(height - mu_h) / sd_h, (np.log(mass / height**2) - np.log(bmi_med)) / sd_ln])
-    beta = np.clip(beta, -2.0 * BETA_LIMIT, 2.0 * BETA_LIMIT)
+    low, high = np.array(BETA_RANGE).T
+    beta = np.clip(beta, low, high)
     step = 1e-4
     for _ in range(30):
         probe = np.stack([beta, beta + [step, 0.0], beta + [0.0, step]])
@@ -76,12 +79,20 @@ def betas_from_measurements(height_m, mass_kg=None, bmi=None, gender="neutral",
             delta = np.linalg.solve(jac, residual)
         except np.linalg.LinAlgError:
             break
-        beta = np.clip(beta - delta, -2.0 * BETA_LIMIT, 2.0 * BETA_LIMIT)
+        beta = np.clip(beta - delta, low, high)
     final = _height_mass(space, beta[None], g)[0]
-    what = f"height {height:g} m, mass {mass:.1f} kg (BMI {mass / height**2:.1f}), gender {gender}"
-    if np.any(np.abs(beta) > BETA_LIMIT + 1e-6):
-        raise BodyError(f"height/mass: {what} is outside the shape space (it would need |β| > {BETA_LIMIT:g}, "
-                        f"β ≈ {np.round(beta, 2).tolist()})")
     if abs(final[0] - height) > 1e-3 or abs(final[1] - mass) > 0.05:
-        raise BodyError(f"height/mass: {what} is unreachable (closest: {final[0]:.3f} m, {final[1]:.1f} kg)")
+        what = f"height {height:g} m, mass {mass:.1f} kg (BMI {mass / height**2:.1f}), gender {gender}"
+        raise BodyError(f"height/mass: {what} is outside the shape space ({_reachable(space, g, beta[0])}; "
+                        f"closest: {final[0]:.3f} m, {final[1]:.1f} kg)")
     return beta
+
+
+def _reachable(space: ShapeSpace, gender_index: int, beta0: float) -> str:
+    """The reachable stature range, and the reachable BMI range at stature β0, as text."""
+    (low0, high0), (low1, high1) = BETA_RANGE
+    probe = np.array([[low0, 0.0], [high0, 0.0], [beta0, low1], [beta0, high1]])
+    values = _height_mass(space, probe, gender_index)
+    bmi = values[2:, 1] / values[2:, 0] ** 2
+    return (f"reachable for {GENDERS[gender_index]}: stature {values[0, 0]:.2f}-{values[1, 0]:.2f} m; "
+            f"at {values[2, 0]:.2f} m, BMI {bmi[0]:.1f}-{bmi[1]:.1f}")

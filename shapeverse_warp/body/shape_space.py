@@ -24,13 +24,20 @@ import numpy as np
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.fit import DENSITY_KG_M3
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS
-from shapeverse_warp.errors import BodyError
+from shapeverse_warp.errors import BodyError, ShapeExtrapolationWarning
 
 FORMAT_VERSION = 1
 DEFAULT_PATH = os.path.join(os.path.dirname(__file__), "data", f"shape_space_v{FORMAT_VERSION}.npz")
 GENDERS = ("male", "female", "neutral")
 BETA_LIMIT = 3.0
-"""Supported |β| (population standard deviations)."""
+"""Supported |β_k| of the residual components β2… (population standard deviations)."""
+
+BETA_RANGE = ((-4.2, 7.0), (-3.0, 4.0))
+"""Supported (low, high) of β0 (stature) and β1 (girth), containing the ±3 box. Wide enough for stature
+1.45–2.05 m and BMI 16–45 for every gender choice (women are 1.33–2.11 m over β0, men 1.44–2.28 m);
+capsules stay non-degenerate and height and BMI stay monotonic in β0 and β1 over this box (tested).
+Beyond the fitted population (the file's ``meta["population_ranges"]``) the regression extrapolates:
+:meth:`ShapeSpace.bodies_from_betas` warns."""
 
 REFERENCE_STATS = {
     # gender: (stature mean [m], stature std [m], BMI median [kg/m²], std of ln BMI)
@@ -245,23 +252,57 @@ class ShapeSpace:
         if len(bad):
             i, k = bad[0]
             raise BodyError(f"betas[{i}][{k}]: {arr[i, k]} is not finite")
-        over = np.argwhere(np.abs(arr) > BETA_LIMIT + 1e-9)
-        if len(over):
-            i, k = over[0]
-            raise BodyError(f"betas[{i}][{k}]: {arr[i, k]:g} is outside the supported range ±{BETA_LIMIT:g}")
+        for k in range(arr.shape[1]):
+            low, high = BETA_RANGE[k] if k < len(BETA_RANGE) else (-BETA_LIMIT, BETA_LIMIT)
+            over = np.flatnonzero((arr[:, k] < low - 1e-9) | (arr[:, k] > high + 1e-9))
+            if len(over):
+                i = over[0]
+                span = f"±{high:g}" if low == -high else f"{low:g} to {high:g}"
+                raise BodyError(f"betas[{i}][{k}]: {arr[i, k]:g} is outside the supported range {span}")
         return arr
+
+    def population_range(self, gender: str) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((height min, max) [m], (BMI min, max) [kg/m²]) of the population the regression was fitted on;
+        ``neutral`` (the mean of the two fits) takes the range both populations cover."""
+        ranges = self.meta.get("population_ranges", {})
+        fitted = [ranges[g] for g in (("male", "female") if gender == "neutral" else (gender,)) if g in ranges]
+        if not fitted:
+            return (0.0, np.inf), (0.0, np.inf)
+        height = (max(r["height_m"][0] for r in fitted), min(r["height_m"][1] for r in fitted))
+        bmi = (max(r["bmi"][0] for r in fitted), min(r["bmi"][1] for r in fitted))
+        return height, bmi
+
+    def warn_extrapolation(self, batch: BodyBatch) -> None:
+        """A :class:`ShapeExtrapolationWarning` for each body whose stature or BMI lies outside its gender's
+        fitted population (the capsules there come from extrapolating the regression)."""
+        import warnings
+
+        heights = batch.height()
+        for i, (gender, height, mass) in enumerate(zip(batch.gender, heights, batch.total_mass)):
+            (h_low, h_high), (bmi_low, bmi_high) = self.population_range(gender)
+            bmi = mass / height**2
+            # Half a millimetre / 0.05 BMI of slack: presets sit on the fitted range's edge.
+            if h_low - 5e-4 <= height <= h_high + 5e-4 and bmi_low - 0.05 <= bmi <= bmi_high + 0.05:
+                continue
+            name = batch.names[i] if i < len(batch.names) else f"bodies[{i}]"
+            warnings.warn(
+                f"{name}: height {height:.3f} m, BMI {bmi:.1f} ({gender}) is beyond the fitted population "
+                f"({h_low:.2f}-{h_high:.2f} m, BMI {bmi_low:.1f}-{bmi_high:.1f}); its capsules are "
+                f"extrapolated", ShapeExtrapolationWarning, stacklevel=3)
 
     def bodies_from_betas(self, betas, gender="neutral", names=None, device=None) -> BodyBatch:
         """Capsule bodies for β.
 
         Args:
-            betas: shape (K,) or (N, K), 2 ≤ K ≤ :attr:`beta_count`, |β| ≤ 3.
+            betas: shape (K,) or (N, K), 2 ≤ K ≤ :attr:`beta_count`, β0 and β1 within
+                :data:`BETA_RANGE`, |β_k| ≤ 3 for the others.
             gender: "male", "female" or "neutral", or a list with one per body.
             names: optional display name per body.
             device: Warp device to evaluate on (default: Warp's default device).
 
         Returns:
-            A :class:`BodyBatch` of N bodies (float64 host arrays).
+            A :class:`BodyBatch` of N bodies (float64 host arrays). Bodies beyond the fitted population
+            get a :class:`~shapeverse_warp.errors.ShapeExtrapolationWarning`.
         """
         arr = self.check_betas(betas)
         n = arr.shape[0]
@@ -269,7 +310,7 @@ class ShapeSpace:
         out = eval_bodies(self.coef, self.components, arr, gidx, device=device)
         if names is not None and len(names) != n:
             raise BodyError(f"names: {len(names)} names for {n} bodies")
-        return BodyBatch(
+        batch = BodyBatch(
             betas=arr,
             gender=[GENDERS[i] for i in gidx],
             joint_offset=out["joint_offset"].astype(np.float64),
@@ -282,6 +323,8 @@ class ShapeSpace:
             inertia=out["inertia"].astype(np.float64),
             names=list(names) if names is not None else [],
         )
+        self.warn_extrapolation(batch)
+        return batch
 
 
 _DEFAULT: ShapeSpace | None = None
