@@ -1,6 +1,8 @@
 """Atomic output files: write to a temporary name in the target directory, then rename.
 
-A reader never sees a half-written file: either the previous file (or none) or the complete new one.
+A reader never sees a half-written file: either the previous file (or none) or the complete new one. A path
+that is a symbolic link is written through: the link's target is replaced, the link stays a link. The
+temporary name is kept within the file system's name limit (NAME_MAX), so any legal file name works.
 """
 
 from __future__ import annotations
@@ -15,8 +17,11 @@ from shapeverse_warp.errors import ExportError
 
 
 def prepare_output(path: str | os.PathLike) -> Path:
-    """Resolve ``path`` and create its parent folders; raises :class:`ExportError` if that fails."""
+    """Resolve ``path`` (a symbolic link to its final target) and create its parent folders; raises
+    :class:`ExportError` if that fails."""
     path = Path(path).expanduser()
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
     parent = path.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -27,6 +32,33 @@ def prepare_output(path: str | os.PathLike) -> Path:
     if path.is_dir():
         raise ExportError(f"{path}: is a directory, expected a file name")
     return path
+
+
+_RANDOM_PART = 8
+"""Length of the random part mkstemp puts between prefix and suffix."""
+
+
+def _name_max(folder: Path) -> int:
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        return 255
+
+
+def _clip_utf8(text: str, size: int) -> str:
+    """The longest prefix of ``text`` whose encoding is at most ``size`` bytes."""
+    return text.encode(errors="surrogateescape")[: max(size, 0)].decode(errors="ignore")
+
+
+def _temporary_affixes(path: Path, suffix: str) -> tuple[str, str]:
+    """(prefix, suffix) of the temporary name ``.<stem>.XXXXXXXX.tmp<suffix>``, the stem shortened so the
+    whole name fits NAME_MAX (and the extension dropped when even that does not fit)."""
+    limit = _name_max(path.parent)
+    tmp_suffix = f".tmp{suffix}"
+    if len(tmp_suffix.encode(errors="surrogateescape")) + _RANDOM_PART + 3 > limit:
+        tmp_suffix = ".tmp"
+    room = limit - _RANDOM_PART - len(tmp_suffix.encode(errors="surrogateescape")) - 2
+    return f".{_clip_utf8(path.stem, room)}.", tmp_suffix
 
 
 @contextlib.contextmanager
@@ -42,8 +74,9 @@ def atomic_output(path: str | os.PathLike, suffix: str | None = None) -> Iterato
     """
     path = prepare_output(path)
     suffix = path.suffix if suffix is None else suffix
+    prefix, tmp_suffix = _temporary_affixes(path, suffix)
     try:
-        handle, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{suffix}")
+        handle, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=prefix, suffix=tmp_suffix)
     except OSError as exc:
         raise ExportError(f"{path}: cannot write to the folder {path.parent}: {exc.strerror or exc}") from exc
     os.close(handle)
@@ -53,9 +86,11 @@ def atomic_output(path: str | os.PathLike, suffix: str | None = None) -> Iterato
         if not tmp.is_file() or tmp.stat().st_size == 0:
             raise ExportError(f"{path}: the writer produced no data")
         # mkstemp creates 0600 files; give the result the usual permissions (umask applied).
+        # A file that is replaced keeps its permissions.
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        mode = path.stat().st_mode & 0o7777 if path.is_file() else 0o666 & ~umask
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
