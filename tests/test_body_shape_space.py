@@ -77,8 +77,8 @@ def test_capsules_not_degenerate_in_supported_range():
 @pytest.mark.parametrize("gender", GENDERS)
 def test_wide_box_is_sane_and_reaches_adult_range(gender):
     """Over the whole supported box (β0, β1 in BETA_RANGE) capsules stay non-degenerate and height / BMI
-    grow with β0 / β1; stature 1.45-2.05 m x BMI 16-45 is reachable, with a warning only outside the
-    fitted population."""
+    grow with β0 / β1; stature 1.45-2.05 m x BMI 16-45 is reachable, and resolve_bodies warns only outside
+    the fitted population."""
     import warnings
 
     from shapeverse_warp.errors import ShapeExtrapolationWarning
@@ -98,14 +98,14 @@ def test_wide_box_is_sane_and_reaches_adult_range(gender):
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 beta = betas_from_measurements(stature, target_bmi * stature**2, gender=gender)
-                reached = bodies_from_betas(beta, gender=gender)
+                reached = resolve_bodies([{"betas": beta.tolist(), "gender": gender}])
             assert abs(reached.height()[0] - stature) < 2e-3
             # 2.05 m and BMI 45 lie beyond every fitted population (men 1.44-1.99 m, women BMI <= 39.4).
             warned = any(issubclass(w.category, ShapeExtrapolationWarning) for w in caught)
             assert warned == (stature > 2.0 or target_bmi > 40.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error", ShapeExtrapolationWarning)
-        bodies_from_betas(betas_from_measurements(1.70, 65.0, gender=gender), gender=gender)
+        resolve_bodies([{"height": 1.70, "mass": 65.0, "gender": gender}])
 
 
 @pytest.mark.parametrize("gender", GENDERS)

@@ -86,7 +86,8 @@ def _resolve_one(spec, index: int) -> tuple[list[float], str, str]:
 
 
 def resolve_bodies(specs: list) -> BodyBatch:
-    """One BodyBatch from a list of body specs (preset names or dicts); see the module docstring."""
+    """One BodyBatch from a list of body specs (preset names or dicts); see the module docstring. A body
+    beyond the population the shape space was fitted on gets a ShapeExtrapolationWarning."""
     if isinstance(specs, (str, dict)):
         specs = [specs]
     specs = list(specs)
@@ -99,13 +100,14 @@ def resolve_bodies(specs: list) -> BodyBatch:
         if len(b) < 2:
             raise BodyError(f"bodies[{i}].betas: {b} has {len(b)} values; at least 2 are needed")
         betas[i, : len(b)] = b
+    space = default_shape_space()
     try:
-        return default_shape_space().bodies_from_betas(
-            betas, gender=[g for _, g, _ in resolved], names=[n for _, _, n in resolved]
-        )
+        batch = space.bodies_from_betas(betas, gender=[g for _, g, _ in resolved], names=[n for _, _, n in resolved])
     except BodyError as exc:
         # The shape space names rows of the stacked array ("betas[i][k]"); name the spec instead.
         raise BodyError(re.sub(r"^betas\[(\d+)\]\[(\d+)\]", r"bodies[\1].betas[\2]", str(exc))) from None
+    space.warn_extrapolation(batch)
+    return batch
 
 
 def bodies_from_args(args) -> BodyBatch:

@@ -37,7 +37,7 @@ BETA_RANGE = ((-4.2, 7.0), (-3.0, 4.0))
 1.45–2.05 m and BMI 16–45 for every gender choice (women are 1.33–2.11 m over β0, men 1.44–2.28 m);
 capsules stay non-degenerate and height and BMI stay monotonic in β0 and β1 over this box (tested).
 Beyond the fitted population (the file's ``meta["population_ranges"]``) the regression extrapolates:
-:meth:`ShapeSpace.bodies_from_betas` warns."""
+:func:`~shapeverse_warp.body.select.resolve_bodies` warns (:meth:`ShapeSpace.warn_extrapolation`)."""
 
 REFERENCE_STATS = {
     # gender: (stature mean [m], stature std [m], BMI median [kg/m²], std of ln BMI)
@@ -301,8 +301,8 @@ class ShapeSpace:
             device: Warp device to evaluate on (default: Warp's default device).
 
         Returns:
-            A :class:`BodyBatch` of N bodies (float64 host arrays). Bodies beyond the fitted population
-            get a :class:`~shapeverse_warp.errors.ShapeExtrapolationWarning`.
+            A :class:`BodyBatch` of N bodies (float64 host arrays). (Bodies a user chooses go through
+            :func:`~shapeverse_warp.body.select.resolve_bodies`, which warns beyond the fitted population.)
         """
         arr = self.check_betas(betas)
         n = arr.shape[0]
@@ -323,7 +323,6 @@ class ShapeSpace:
             inertia=out["inertia"].astype(np.float64),
             names=list(names) if names is not None else [],
         )
-        self.warn_extrapolation(batch)
         return batch
 
 
