@@ -77,7 +77,7 @@ def test_bvh_round_trip(tmp_path, rng, base_offsets, arms_down):
     path = tmp_path / "take.bvh"
     write_bvh(clip, path, base_offsets, rest_directions=source_rest_directions() if arms_down else None)
     assert detect_format(path) == "bvh"
-    back = load_motion(path)
+    back = load_motion(path, up="z", forward="x")  # write_bvh writes our axes; a random pose tells neither
     assert back.fps == pytest.approx(50.0) and back.dropped_joints == []
     assert _angle_error_deg(back.joint_rot, clip.joint_rot).max() < 1e-3
     np.testing.assert_allclose(back.root_pos, clip.root_pos, atol=1e-5)
@@ -201,9 +201,11 @@ def test_bvh_euler_orders_and_cmu_names_against_scipy(tmp_path, rng):
         lines.append(" ".join(f"{v:.9f}" for v in row))
     path = tmp_path / "cmu.bvh"
     path.write_text("\n".join(lines) + "\n")
-    clip = load_motion(path)
-    assert clip.fps == pytest.approx(120.0, rel=1e-3)
-    assert clip.dropped_joints == ["LowerBack"]  # unmapped: folded into Spine (spine1) below it
+    clip = load_motion(path, up="y", forward="z")  # random poses: the motion tells no axes
+    assert clip.fps == 120.0  # 1 / 0.0083333 = 120.0005, rounded
+    # CMU's spine: LowerBack, Spine, Spine1 are spine1, spine2, spine3 (Spine is not dropped).
+    assert clip.dropped_joints == [] and clip.metadata["rig"] == "cmu-motionbuilder"
+    assert [clip.metadata["joint_map"][b] for b in ("spine1", "spine2")] == ["LowerBack", "Spine"]
     assert clip.source_leg_length == pytest.approx(0.83, abs=1e-6)  # cm -> m
     axes = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # rows: our x, y, z in BVH coords
     for f in range(frames):

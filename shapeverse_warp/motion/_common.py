@@ -10,11 +10,68 @@ from shapeverse_warp.kernels.reference import math as rm
 
 UNIT_QUAT_TOLERANCE = 1.0e-2
 """Largest accepted | |q| - 1 | for quaternions read from files (stored with few decimals)."""
+MIN_FPS = 1.0
+"""Lowest accepted frame rate of a motion file [Hz] (a Frame Time above 1 s is not motion capture)."""
+MAX_FPS = 10000.0
+"""Highest accepted frame rate of a motion file [Hz]."""
+MAX_ROOT_M = 1.0e4
+"""Largest accepted root coordinate [m] after unit conversion (10 km: anything further is a unit error)."""
+MAX_ANGLE_RAD = 1.0e3
+"""Largest accepted rotation angle read from a file [rad] (rotations are periodic; 1e3 rad keeps float64
+trigonometry exact to ~1e-13 and no capture system writes more than a few turns)."""
 
 
 def fail(path, field: str, message: str) -> MotionFormatError:
     """A :class:`MotionFormatError` naming the file and the field: ``"walk.txt: Frames[3][5]: ..."``."""
     return MotionFormatError(f"{path}: {field}: {message}")
+
+
+def read_text(path) -> str:
+    """A text file's content as UTF-8 (a leading byte-order mark is accepted).
+
+    Raises:
+        MotionFormatError: not UTF-8, naming the line and byte offset of the first bad byte.
+    """
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise fail(path, f"line {line}", f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+                                          "save the file as UTF-8") from None
+
+
+def round_fps(fps: float) -> float:
+    """A frame rate rounded to the nearest integer when within ``max(1e-3, 1e-4 fps)`` of it.
+
+    Files store the frame time with few digits (CMU's 0.008333 s is 120.0048 Hz): the integer is the rate
+    the capture ran at.
+    """
+    nearest = round(fps)
+    return float(nearest) if nearest > 0 and abs(fps - nearest) <= max(1.0e-3, 1.0e-4 * fps) else float(fps)
+
+
+def check_fps(path, field: str, fps: float) -> float:
+    """Raise unless ``MIN_FPS <= fps <= MAX_FPS``; return it as a float."""
+    fps = float(fps)
+    if not np.isfinite(fps) or not MIN_FPS <= fps <= MAX_FPS:
+        raise fail(path, field, f"frame rate {fps:g} Hz is outside {MIN_FPS:g}..{MAX_FPS:g} Hz")
+    return fps
+
+
+def check_magnitude(path, field: str, values: np.ndarray, limit: float, unit: str) -> None:
+    """Raise naming the first entry of ``values`` with ``|value| > limit`` (after :func:`check_finite`)."""
+    bad = np.argwhere(np.abs(values) > limit)
+    if len(bad):
+        index = tuple(int(i) for i in bad[0])
+        raise fail(path, f"{field}{list(index)}", f"value {values[index]:g} {unit} is beyond ±{limit:g} {unit}")
+
+
+def check_clip_arrays(path, joint_rot: np.ndarray, root_pos: np.ndarray) -> None:
+    """Final check of a converted clip: finite rotations and root, root within :data:`MAX_ROOT_M`."""
+    check_finite(path, "converted rotations", joint_rot)
+    check_finite(path, "root position", root_pos)
+    check_magnitude(path, "root position", root_pos, MAX_ROOT_M, "m")
 
 
 def check_finite(path, field: str, values: np.ndarray) -> None:

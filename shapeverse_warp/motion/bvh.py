@@ -1,66 +1,60 @@
 """BVH motions to and from the canonical skeleton.
 
-Reading: any Euler channel order per joint (the local rotation is the product of the listed rotation
-channels in order, ``R = R_1 R_2 R_3``), per-joint channel counts (position channels are read for the root
-only), ``End Site`` blocks, and a unit ``scale`` (metres per file unit; default: centimetres when the legs
-are longer than 3 units, else metres).
+Reading (:func:`load_bvh`):
 
-Joint map: each canonical body is looked up by name (case-insensitive, ``mixamorig:``-style prefixes
-stripped) in :data:`NAME_CANDIDATES`, which covers SMPL-named skeletons (``left_hip``...) and CMU/Mixamo
-style ones (``Hips``, ``LeftUpLeg``, ``LeftLeg``, ``LeftFoot``, ``LeftToeBase``, ``Spine``, ``LeftArm``...).
-``name_map`` ({BVH joint: canonical body}) overrides it. Unmapped BVH joints are folded into the mapped
-joints below them: canonical rotations come from BVH *global* rotations, so an unmapped joint's rotation is
-carried by its mapped descendants. Canonical bodies the file lacks keep the identity.
-
-Axes: the up axis is the BVH axis closest to the rest spine direction (pelvis -> head), left is the
-left-minus-right hip direction; ``v_ours = M v_bvh`` with ``M``'s rows (forward, left, up). Rest pose: the
-BVH OFFSET pose is not our T-pose (arms may hang down or form an A-pose): each canonical body whose BVH
-bone (joint -> mapped child) is more than 20° from our rest direction gets the rest correction
-``A_b`` of :func:`_common.rest_corrections`. Feet keep no correction (both conventions point them forward).
+* Text: UTF-8 (a byte-order mark is accepted). The hierarchy is parsed without recursion (any depth);
+  the frame block is parsed in one pass into a preallocated array whose size the header may claim only
+  if the file is large enough to hold it (every value takes at least two bytes).
+* Channels: any Euler order per joint (the local rotation is the product of the listed rotation channels
+  in order, ``R = R_1 R_2 R_3``), per-joint channel counts (0/1/2/3/6; position channels are read for the
+  root), ``End Site`` blocks.
+* Joint map: the built-in rig (:mod:`shapeverse_warp.motion.rigs`) that maps the most canonical bodies by
+  name, or a user map (``joint_map``: dict or JSON/YAML file ``{file joint: body}``) whose entries override
+  it. Unmapped file joints fold into the mapped joints below them (canonical rotations come from the
+  file's *global* rotations); canonical bodies the file lacks keep the identity.
+* Units: ``unit`` (``m``, ``cm``, ``mm``, ``inch``, ``cmu`` or metres per unit); default: detected from the
+  leg length (:func:`shapeverse_warp.motion.orient.detect_unit`).
+* Axes: the file is read as Y up (the BVH convention), then :func:`shapeverse_warp.motion.orient.orient`
+  finds up and forward from the motion; ``up`` / ``forward`` (file axes: ``"y"``, ``"-z"`` ...) override.
+* Rest pose: the file's OFFSET pose need not be our T-pose, nor upright. The rig's rest frame ``R`` comes
+  from its legs (hips -> ankles is down) and hips (left - right); each mapped body gets the rest correction
+  ``E_b = Δ_b R`` where ``Δ_b`` turns our T-pose bone direction (seen in the rig frame) onto the file's
+  rest bone (joint -> mapped child, else its only child joint, else its End Site) when the two differ by
+  more than 20° (:data:`REST_TOLERANCE_DEG`; closer bones are the T-pose: ``Δ_b = 1``). Bones within 150° turn
+  by the shortest arc; beyond that (anti-parallel), first by 180° about the rig's side axis (up for arm
+  bones), so no axis is arbitrary. A body without a bone in the file takes its parent's correction.
+  Body ``b``'s world rotation is ``C G_j E_b`` (``G_j``: the file joint's global rotation, ``C``: file
+  axes -> ours). Finally each ankle gets a constant pitch that makes its foot flat in stance
+  (:func:`shapeverse_warp.motion.orient.flatten_stance_feet`).
 """
 
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from shapeverse_warp.body import skeleton
+from shapeverse_warp.errors import MotionFormatError
 from shapeverse_warp.kernels.reference import math as rm
-from shapeverse_warp.motion import _common
+from shapeverse_warp.motion import _common, orient, rigs
 from shapeverse_warp.motion.clip import MotionClip
 
-CORRECTION_THRESHOLD_DEG = 20.0
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 _CHANNELS = {"Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation"}
-
-NAME_CANDIDATES: dict[str, tuple[str, ...]] = {
-    "pelvis": ("pelvis", "hips", "hip", "root"),
-    "left_hip": ("left_hip", "leftupleg", "lhipjoint_child", "lfemur", "leftthigh", "l_hip"),
-    "left_knee": ("left_knee", "leftleg", "ltibia", "leftshin", "l_knee"),
-    "left_ankle": ("left_ankle", "leftfoot", "lfoot", "l_ankle"),
-    "left_toe": ("left_toe", "left_foot", "lefttoebase", "lefttoe", "ltoes", "l_toe"),
-    "right_hip": ("right_hip", "rightupleg", "rfemur", "rightthigh", "r_hip"),
-    "right_knee": ("right_knee", "rightleg", "rtibia", "rightshin", "r_knee"),
-    "right_ankle": ("right_ankle", "rightfoot", "rfoot", "r_ankle"),
-    "right_toe": ("right_toe", "right_foot", "righttoebase", "righttoe", "rtoes", "r_toe"),
-    "spine1": ("spine1", "spine", "lowerback", "abdomen"),
-    "spine2": ("spine2", "spine1", "upperback", "chest"),
-    "spine3": ("spine3", "spine2", "thorax", "chest2", "upperchest"),
-    "neck": ("neck", "lowerneck", "neck1"),
-    "head": ("head", "upperneck"),
-    "left_collar": ("left_collar", "leftshoulder", "lclavicle", "leftcollar", "l_collar"),
-    "left_shoulder": ("left_shoulder", "leftarm", "lhumerus", "leftuparm", "l_shoulder"),
-    "left_elbow": ("left_elbow", "leftforearm", "lradius", "leftlowarm", "l_elbow"),
-    "left_wrist": ("left_wrist", "lefthand", "lwrist", "lhand", "l_wrist"),
-    "right_collar": ("right_collar", "rightshoulder", "rclavicle", "rightcollar", "r_collar"),
-    "right_shoulder": ("right_shoulder", "rightarm", "rhumerus", "rightuparm", "r_shoulder"),
-    "right_elbow": ("right_elbow", "rightforearm", "rradius", "rightlowarm", "r_elbow"),
-    "right_wrist": ("right_wrist", "righthand", "rwrist", "rhand", "r_wrist"),
-}
-"""Canonical body -> BVH joint names (lower case, prefix stripped), first match wins."""
+ANTIPARALLEL_DEG = 150.0
+"""Rest bones further than this from our T-pose direction turn by 180° about a fixed axis first."""
+REST_TOLERANCE_DEG = 20.0
+"""Rest bones within this angle of our T-pose direction (in the rig's rest frame) count as the T-pose:
+bone geometry differs between rigs (a neck leaning forward, knees in front of the hip-ankle line); only a
+different rest pose (A-pose, arms down, feet along the shins) is corrected."""
+MAX_ANGLE_DEG = float(np.degrees(_common.MAX_ANGLE_RAD))
+JOINT_MAP_HINT = ("pass a joint map {file joint: canonical body} as a JSON/YAML file (--joint-map FILE; "
+                  "motion.joint_map in config)")
+_LIST_LIMIT = 40
 
 
 @dataclass
@@ -71,17 +65,17 @@ class _Joint:
     channels: list[str] = field(default_factory=list)
     channel_start: int = 0
     end_offset: np.ndarray | None = None
+    children: list[int] = field(default_factory=list)
 
 
-def _normalize_name(name: str) -> str:
-    return re.sub(r"^.*[:|]", "", name).lower()
+def _names(names: list[str]) -> str:
+    shown = ", ".join(names[:_LIST_LIMIT])
+    return shown + (f", ... ({len(names) - _LIST_LIMIT} more)" if len(names) > _LIST_LIMIT else "")
 
 
-def _parse(path: Path, text: str):
-    tokens = []
-    for line_no, line in enumerate(text.splitlines(), start=1):
-        for tok in line.split():
-            tokens.append((tok, line_no))
+def _parse_hierarchy(path: Path, text: str):
+    """Joints (parents before children) and the channel count, parsed with an explicit stack."""
+    tokens = [(tok, line_no) for line_no, line in enumerate(text.splitlines(), start=1) for tok in line.split()]
     pos = 0
 
     def take(expect=None):
@@ -97,23 +91,31 @@ def _parse(path: Path, text: str):
     def number(what):
         tok, line = take()
         try:
-            return float(tok)
+            value = float(tok)
         except ValueError:
             raise _common.fail(path, f"line {line}", f"{what}: non-numeric value {tok!r}") from None
+        if not np.isfinite(value):
+            raise _common.fail(path, f"line {line}", f"{what}: value {tok!r} is not finite")
+        return value
 
     take("HIERARCHY")
+    take("ROOT")
     joints: list[_Joint] = []
     channel_count = 0
-
-    def parse_joint(parent):
-        nonlocal channel_count
-        name, _ = take()
+    stack: list[int] = []  # open joints
+    parent = -1
+    while True:
+        name, line = take()
+        if name == "{":
+            raise _common.fail(path, f"line {line}", "joint without a name")
         take("{")
         take("OFFSET")
-        offset = np.array([number(f"{name} OFFSET") for _ in range(3)])
-        joint = _Joint(name, parent, offset)
+        joint = _Joint(name, parent, np.array([number(f"{name} OFFSET") for _ in range(3)]))
         index = len(joints)
         joints.append(joint)
+        if parent >= 0:
+            joints[parent].children.append(index)
+        stack.append(index)
         tok, line = take()
         if tok == "CHANNELS":
             count_tok, line = take()
@@ -127,44 +129,96 @@ def _parse(path: Path, text: str):
             joint.channel_start = channel_count
             channel_count += len(joint.channels)
             tok, line = take()
-        while tok != "}":
+        # Inside the open joint: End Site blocks, closing braces, or the next JOINT.
+        while True:
+            current = joints[stack[-1]]
             if tok == "JOINT":
-                parse_joint(index)
-            elif tok == "End":
+                parent = stack[-1]
+                break
+            if tok == "End":
                 take("Site")
                 take("{")
                 take("OFFSET")
-                joint.end_offset = np.array([number(f"{name} End Site OFFSET") for _ in range(3)])
+                current.end_offset = np.array([number(f"{current.name} End Site OFFSET") for _ in range(3)])
                 take("}")
+            elif tok == "}":
+                stack.pop()
+                if not stack:
+                    return joints, channel_count
             else:
-                raise _common.fail(path, f"line {line}", f"unexpected {tok!r} in joint {name!r}")
+                raise _common.fail(path, f"line {line}", f"unexpected {tok!r} in joint {current.name!r}")
             tok, line = take()
 
-    take("ROOT")
-    parse_joint(-1)
-    take("MOTION")
-    take("Frames:")
-    frames_tok, line = take()
+
+_MOTION = re.compile(r"^[ \t]*MOTION\b", re.MULTILINE)
+_HEADER = re.compile(r"\s*Frames:\s*(\S+)\s+Frame\s+Time:\s*(\S+)[^\n]*\n?")
+
+
+def _scan_error(path: Path, data: str, first_line: int, channel_count: int):
+    """The first non-numeric token of the frame block (slow path, only on error)."""
+    index = 0
+    for line_no, line in enumerate(data.splitlines(), start=first_line):
+        for tok in line.split():
+            try:
+                float(tok)
+            except ValueError:
+                f, c = divmod(index, channel_count)
+                return _common.fail(path, f"line {line_no}", f"frame {f} channel {c}: non-numeric value {tok!r}")
+            index += 1
+    return _common.fail(path, "frames", "unreadable frame data")
+
+
+def _parse(path: Path, text: str):
+    """(joints, frame time [s], values (F, C)) of a BVH text."""
+    match = _MOTION.search(text)
+    hierarchy = text[: match.start()] if match else text
+    joints, channel_count = _parse_hierarchy(path, hierarchy)
+    if match is None:
+        raise _common.fail(path, "MOTION", "missing section after the hierarchy; truncated file?")
+    header = _HEADER.match(text, match.end())
+    line = text.count("\n", 0, match.start()) + 2
+    if header is None:
+        raise _common.fail(path, f"line {line}", "expected 'Frames: N' and 'Frame Time: T' after MOTION")
+    frames_tok, time_tok = header.group(1), header.group(2)
     if not frames_tok.isdigit():
         raise _common.fail(path, f"line {line}", f"Frames: non-numeric value {frames_tok!r}")
     frame_count = int(frames_tok)
     if frame_count == 0:
         raise _common.fail(path, "Frames", "zero frames")
-    take("Frame")
-    take("Time:")
-    frame_time = number("Frame Time")
-    if not frame_time > 0.0:
-        raise _common.fail(path, "Frame Time", f"must be positive, got {frame_time}")
-    values = np.empty((frame_count, channel_count))
-    for f in range(frame_count):
-        for c in range(channel_count):
-            if pos >= len(tokens):
-                raise _common.fail(path, f"frame {f}", f"expected {channel_count} values, file ends after {c}; "
-                                                      "truncated file?")
-            values[f, c] = number(f"frame {f} channel {c}")
-    if pos != len(tokens):
-        raise _common.fail(path, f"line {tokens[pos][1]}", f"{len(tokens) - pos} values after the last frame "
-                                                           f"(each frame has {channel_count} channels)")
+    try:
+        frame_time = float(time_tok)
+    except ValueError:
+        raise _common.fail(path, f"line {line + 1}", f"Frame Time: non-numeric value {time_tok!r}") from None
+    if not (np.isfinite(frame_time) and frame_time > 0.0):
+        raise _common.fail(path, "Frame Time", f"must be positive, got {time_tok}")
+    _common.check_fps(path, "Frame Time", 1.0 / frame_time)
+    data = text[header.end():]
+    first_line = text.count("\n", 0, header.end()) + 1
+    # Every value takes at least two bytes (a digit and a separator): a header may not claim more.
+    if frame_count * max(channel_count, 1) > len(data) // 2 + 1:
+        raise _common.fail(path, "Frames", f"{frame_count} frames of {channel_count} channels cannot fit in the "
+                                           f"{len(data)} bytes after the header; truncated file or wrong count?")
+    if channel_count == 0:
+        values = np.zeros((frame_count, 0))
+        if data.split():
+            raise _common.fail(path, f"line {first_line}", "values after the header but the joints have no channels")
+    else:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                flat = np.fromstring(data, dtype=np.float64, sep=" ")
+        except ValueError:
+            raise _scan_error(path, data, first_line, channel_count) from None
+        expected = frame_count * channel_count
+        if flat.size < expected:
+            f, c = divmod(flat.size, channel_count)
+            raise _common.fail(path, f"frame {f}", f"expected {channel_count} values, file ends after {c}; "
+                                                  "truncated file?")
+        if flat.size > expected:
+            raise _common.fail(path, "frames", f"{flat.size - expected} values after the last frame (the header "
+                                               f"says {frame_count} frames of {channel_count} channels)")
+        values = flat.reshape(frame_count, channel_count)
+        del flat
     _common.check_finite(path, "frames", values)
     return joints, frame_time, values
 
@@ -179,128 +233,299 @@ def _euler_quat(order: str, angles_deg: np.ndarray) -> np.ndarray:
     return q
 
 
-def _map_names(path, joints, name_map):
-    by_name = {_normalize_name(j.name): i for i, j in enumerate(joints)}
+def _map_names(path, joints, joint_map, map_label="joint_map"):
+    """({body index: joint index}, rig name, {joint index: True} of joints a user map dropped)."""
+    names = [j.name for j in joints]
+    by_name = {}
+    for i, n in enumerate(names):
+        by_name.setdefault(rigs.normalize_name(n), i)
     mapping: dict[int, int] = {}
-    used = set()
-    if name_map:
-        for bvh_name, body in name_map.items():
-            if body not in skeleton.BODY_NAMES:
-                raise _common.fail(path, f"name_map[{bvh_name!r}]", f"unknown canonical body {body!r}")
-            key = _normalize_name(bvh_name)
+    ignored: set[int] = set()
+    label = None
+    if joint_map:
+        try:
+            user, label = rigs.load_joint_map(joint_map, map_label)
+        except MotionFormatError as exc:
+            raise MotionFormatError(f"{path}: {exc}") from None
+        for file_name, body in user.items():
+            key = rigs.normalize_name(file_name)
             if key not in by_name:
-                raise _common.fail(path, f"name_map[{bvh_name!r}]", "unknown joint name in the file")
-            mapping[skeleton.body_index(body)] = by_name[key]
-            used.add(by_name[key])
-    for b, body in enumerate(skeleton.BODY_NAMES):
-        if b in mapping:
-            continue
-        for cand in NAME_CANDIDATES[body]:
-            j = by_name.get(cand)
-            if j is not None and j not in used:
-                mapping[b] = j
-                used.add(j)
-                break
-    required = ["pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
-    missing = [n for n in required if skeleton.body_index(n) not in mapping]
+                raise _common.fail(path, f"{label}[{file_name!r}]", f"unknown joint name in the file (joints: "
+                                                                    f"{_names(names)})")
+            if body is None:
+                ignored.add(by_name[key])
+            else:
+                mapping[skeleton.body_index(body)] = by_name[key]
+    rest_bodies = tuple(b for b in skeleton.BODY_NAMES if skeleton.body_index(b) not in mapping)
+    rig, found = rigs.detect_rig(names, exclude=set(mapping.values()) | ignored, bodies=rest_bodies)
+    mapping.update(found)
+    if label is not None:
+        rig = f"{rig} + {label}" if rig and found else label
+    missing = [n for n in rigs.REQUIRED_BODIES if skeleton.body_index(n) not in mapping]
     if missing:
-        names = ", ".join(j.name for j in joints)
         raise _common.fail(path, "HIERARCHY", f"unknown joint names: no joint found for {', '.join(missing)} "
-                                              f"(joints: {names}); pass name_map")
+                                              f"(joints: {_names(names)}; built-in rigs: {', '.join(rigs.RIGS)}); "
+                                              f"{JOINT_MAP_HINT}")
     if mapping[0] != 0:
-        raise _common.fail(path, "ROOT", f"the root joint {joints[0].name!r} must map to the pelvis")
-    return mapping
+        raise _common.fail(path, "ROOT", f"the root joint {joints[0].name!r} must map to the pelvis, not "
+                                         f"{joints[mapping[0]].name!r}")
+    return mapping, rig, ignored
 
 
-def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None = None,
-             name: str | None = None) -> MotionClip:
-    """Read a BVH file onto the canonical skeleton (see the module docstring)."""
-    path = Path(path)
+def _unit_vector(path, v, what):
+    n = np.linalg.norm(v)
+    if n < 1e-9:
+        raise _common.fail(path, "HIERARCHY", what)
+    return v / n
+
+
+def _rest_frame(path, joints, rest, mapping):
+    """Rotation (quaternion) of the rig's rest frame: ours-body axes -> file axes (legs down, hips left)."""
+    idx = skeleton.body_index
+    j = {name: mapping[idx(name)] for name in rigs.REQUIRED_BODIES}
+    hips = 0.5 * (rest[j["left_hip"]] + rest[j["right_hip"]])
+    ankles = 0.5 * (rest[j["left_ankle"]] + rest[j["right_ankle"]])
+    up = _unit_vector(path, hips - ankles, "the hips and ankles coincide at rest: the legs have no length")
+    left = None
+    for part in ("hip", "knee", "ankle"):
+        a, b = j[f"left_{part}"], j[f"right_{part}"]
+        d = rest[a] - rest[b]
+        d = d - up * (d @ up)
+        if np.linalg.norm(d) > 1e-3 * np.linalg.norm(hips - ankles):
+            left = d / np.linalg.norm(d)
+            break
+    if left is None:
+        raise _common.fail(path, "HIERARCHY", f"{joints[j['left_hip']].name} and {joints[j['right_hip']].name} "
+                                              "(and the knees and ankles) have the same rest position: left and "
+                                              "right cannot be told apart; the rig's OFFSETs are broken")
+    # Rigs rest with their legs along an axis (the hip-ankle line leans a few degrees with the knee's
+    # geometry): a frame within REST_TOLERANCE_DEG of an axis-aligned one is that one.
+    snap_up, snap_left = orient.parse_axis(orient.axis_name(up)), orient.parse_axis(orient.axis_name(left))
+    if abs(snap_up @ snap_left) < 0.5 and min(up @ snap_up, left @ snap_left) > np.cos(np.radians(REST_TOLERANCE_DEG)):
+        up, left = snap_up, snap_left
+    forward = np.cross(left, up)
+    return rm.quat_from_matrix(np.stack([forward, left, up], axis=1))
+
+
+def _bone(joints, rest, mapping, b):
+    """The file's rest bone of canonical body ``b`` (file units, file axes), or None."""
+    j = mapping[b]
+    child = {"spine3": "neck", "left_ankle": "left_toe", "right_ankle": "right_toe", "pelvis": None}.get(
+        skeleton.BODY_NAMES[b], "")
+    if child == "":
+        kids = skeleton.children(b)
+        child = skeleton.BODY_NAMES[kids[0]] if len(kids) == 1 else None
+    if child is not None and skeleton.body_index(child) in mapping:
+        bone = rest[mapping[skeleton.body_index(child)]] - rest[j]
+    elif skeleton.BODY_NAMES[b] == "pelvis" or (child is not None and skeleton.children(b)):
+        return None  # the mapped child is missing: its position is unknown
+    elif len(joints[j].children) == 1:
+        bone = joints[joints[j].children[0]].offset
+    elif joints[j].end_offset is not None:
+        bone = joints[j].end_offset
+    else:
+        return None
+    return bone if np.linalg.norm(bone) > 1e-9 else None
+
+
+def _nominal_bone_directions() -> np.ndarray:
+    """Our T-pose bone direction per body; the ankle's points at the toe joint (forward and down)."""
+    dirs = skeleton.rest_directions().astype(np.float64)
+    for side in ("left", "right"):
+        toe = orient.NOMINAL_OFFSETS[skeleton.body_index(f"{side}_toe")]
+        dirs[skeleton.body_index(f"{side}_ankle")] = toe / np.linalg.norm(toe)
+    return dirs
+
+
+def rest_corrections(joints, rest, mapping, frame) -> np.ndarray:
+    """``E_b`` (B, 4), ours-body axes -> the file joint's rest frame (see the module docstring)."""
+    dirs = _nominal_bone_directions()
+    out = np.zeros((skeleton.BODY_COUNT, 4))
+    for b, spec in enumerate(skeleton.SKELETON):
+        if b == 0:
+            out[b] = frame
+            continue
+        inherited = out[spec.parent]
+        if b not in mapping:
+            out[b] = inherited
+            continue
+        bone = _bone(joints, rest, mapping, b)
+        if bone is None:
+            out[b] = inherited
+            continue
+        r = bone / np.linalg.norm(bone)
+        a = rm.quat_rotate(frame, dirs[b])
+        pre = np.array([0.0, 0.0, 0.0, 1.0])
+        angle = np.degrees(np.arccos(np.clip(a @ r, -1.0, 1.0)))
+        if angle <= REST_TOLERANCE_DEG:
+            out[b] = frame
+            continue
+        if angle > ANTIPARALLEL_DEG:
+            side = np.array([0.0, 1.0, 0.0]) if abs(dirs[b][1]) < 0.9 else np.array([0.0, 0.0, 1.0])
+            pre = rm.quat_from_axis_angle(rm.quat_rotate(frame, side), np.pi)
+            a = rm.quat_rotate(pre, a)
+        out[b] = rm.quat_mul(rm.quat_mul(_common.minimal_rotation(a, r), pre), frame)
+    return out
+
+
+def _file_axes(up, forward, frame) -> np.ndarray:
+    """Rotation file axes -> ours before the motion is looked at: the given axes, else Y up (BVH's
+    convention) and the rest pose's facing snapped to an axis across it."""
+    up = np.array([0.0, 1.0, 0.0]) if up is None else up
+    if forward is None:
+        facing = rm.quat_rotate(frame, np.array([1.0, 0.0, 0.0]))
+        facing = facing - up * (facing @ up)
+        facing[np.argmax(np.abs(up))] = 0.0
+        if np.linalg.norm(facing) < 1e-6:
+            facing = np.roll(np.abs(up), 1)
+        forward = orient.parse_axis(orient.axis_name(facing))
+    forward = forward - up * (forward @ up)
+    if np.linalg.norm(forward) < 1e-6:
+        raise ValueError("forward: the forward axis is the up axis")
+    forward = forward / np.linalg.norm(forward)
+    left = np.cross(up, forward)
+    return rm.quat_from_matrix(np.stack([forward, left, up]))
+
+
+def _option_axis(path, value, field):
+    if value is None:
+        return None
     try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise _common.fail(path, "content", "not a text file") from None
+        return orient.parse_axis(value, field)
+    except ValueError as exc:
+        raise _common.fail(path, field, str(exc).split(": ", 1)[1]) from None
+
+
+def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None = None, name: str | None = None,
+             unit=None, joint_map=None, up=None, forward=None) -> MotionClip:
+    """Read a BVH file onto the canonical skeleton (see the module docstring).
+
+    Args:
+        unit: ``m``, ``cm``, ``mm``, ``inch``, ``cmu`` or metres per file unit; None: detected.
+        scale: metres per file unit (older spelling of ``unit``).
+        joint_map: {file joint: canonical body} dict, or a JSON/YAML file holding one (``name_map``: the
+            older spelling).
+        up, forward: file axes (``"y"``, ``"-z"`` ...) that are up and forward; None: detected.
+
+    Raises:
+        MotionFormatError: naming the file, the field and what to pass.
+    """
+    path = Path(path)
+    text = _common.read_text(path)
     joints, frame_time, values = _parse(path, text)
+    del text
     frame_count = len(values)
-    mapping = _map_names(path, joints, name_map)
+    up_axis = _option_axis(path, up, "up")
+    forward_axis = _option_axis(path, forward, "forward")
+    mapping, rig, ignored = _map_names(path, joints, joint_map if joint_map is not None else name_map,
+                                       "joint_map" if joint_map is not None else "name_map")
+    idx = skeleton.body_index
 
     rest = np.zeros((len(joints), 3))
-    glob = np.zeros((frame_count, len(joints), 4))
-    root_pos = np.tile(joints[0].offset, (frame_count, 1))
     for i, j in enumerate(joints):
         rest[i] = j.offset if j.parent < 0 else rest[j.parent] + j.offset
+    leg = 0.0
+    for s in ("left", "right"):
+        for a, b in (("hip", "knee"), ("knee", "ankle")):
+            length = np.linalg.norm(rest[mapping[idx(f"{s}_{b}")]] - rest[mapping[idx(f"{s}_{a}")]])
+            if length < 1e-9:
+                raise _common.fail(path, "HIERARCHY", f"{joints[mapping[idx(f'{s}_{b}')]].name} sits at "
+                                                      f"{joints[mapping[idx(f'{s}_{a}')]].name}'s rest position: "
+                                                      "the leg has no length")
+            leg += 0.5 * length
+    unit_name = None
+    if unit is None and scale is not None:
+        unit = scale
+    if unit is None:
+        try:
+            unit_name, scale = orient.detect_unit(leg, cmu_rig=bool(rig and rig.startswith("cmu")))
+        except ValueError as exc:
+            raise _common.fail(path, "unit", f"{exc}; pass the unit (--unit m|cm|mm|inch|<metres per unit>; "
+                                             "motion.unit in config)") from None
+    else:
+        try:
+            scale = orient.parse_unit(unit)
+        except ValueError as exc:
+            raise _common.fail(path, "unit", str(exc).split(": ", 1)[1]) from None
+        unit_name = str(unit)
+
+    # Channel values: rotations within MAX_ANGLE_RAD, root positions within MAX_ROOT_M.
+    for j in joints:
+        for k, ch in enumerate(j.channels):
+            column = values[:, j.channel_start + k]
+            if ch.endswith("rotation"):
+                limit, what = MAX_ANGLE_DEG, "deg"
+            else:
+                limit, what = _common.MAX_ROOT_M / scale, "units"
+            bad = np.flatnonzero(np.abs(column) > limit)
+            if len(bad):
+                raise _common.fail(path, f"frames[{bad[0]}, {j.channel_start + k}]",
+                                   f"{j.name} {ch} {column[bad[0]]:g} {what} is beyond ±{limit:g} {what}")
+
+    # Global rotations of the mapped joints and their ancestors only.
+    needed = set()
+    for j in mapping.values():
+        while j >= 0 and j not in needed:
+            needed.add(j)
+            j = joints[j].parent
+    glob: dict[int, np.ndarray] = {}
+    for i in sorted(needed):
+        j = joints[i]
         rot_channels = [c for c in j.channels if c.endswith("rotation")]
         angles = np.stack([values[:, j.channel_start + j.channels.index(c)] for c in rot_channels], -1) \
             if rot_channels else np.zeros((frame_count, 0))
         local = _euler_quat("".join(c[0] for c in rot_channels), angles)
-        glob[:, i] = local if j.parent < 0 else rm.quat_mul(glob[:, j.parent], local)
-        if j.parent < 0:
-            for k, axis in enumerate("XYZ"):
-                if f"{axis}position" in j.channels:
-                    root_pos[:, k] = values[:, j.channel_start + j.channels.index(f"{axis}position")]
+        glob[i] = local if j.parent < 0 else rm.quat_mul(glob[j.parent], local)
+    root_pos = np.tile(joints[0].offset, (frame_count, 1))
+    for k, axis in enumerate("XYZ"):
+        if f"{axis}position" in joints[0].channels:
+            root_pos[:, k] = values[:, joints[0].channel_start + joints[0].channels.index(f"{axis}position")]
+    del values
 
-    # Axes from the rest pose: up along the spine, left from the hips.
-    idx = skeleton.body_index
-    top = mapping.get(idx("head"), mapping.get(idx("neck"), mapping.get(idx("spine3"), mapping.get(idx("spine1")))))
-    if top is None:
-        raise _common.fail(path, "HIERARCHY", "no spine, neck or head joint to find the up axis")
-    up_raw = rest[top] - rest[0]
-    up = np.zeros(3)
-    up[np.argmax(np.abs(up_raw))] = np.sign(up_raw[np.argmax(np.abs(up_raw))])
-    left = rest[mapping[idx("left_hip")]] - rest[mapping[idx("right_hip")]]
-    left = left - up * np.dot(left, up)
-    left /= np.linalg.norm(left)
-    axes = np.stack([np.cross(left, up), left, up])  # rows: forward, left, up in BVH coordinates
-    to_ours = rm.quat_from_matrix(axes)
-
-    leg = 0.5 * sum(np.linalg.norm(rest[mapping[idx(f"{s}_{a}")]] - rest[mapping[idx(f"{s}_{b}")]])
-                    for s in ("left", "right") for a, b in (("hip", "knee"), ("knee", "ankle")))
-    if scale is None:
-        scale = 0.01 if leg > 3.0 else 1.0
-
-    # Rest bone directions per canonical body (joint -> first mapped canonical child), in our axes.
-    source_dirs = skeleton.rest_directions().astype(np.float64)
-    for b in range(skeleton.BODY_COUNT):
-        if b not in mapping or skeleton.SKELETON[b].name.endswith(("ankle", "toe")) or b == 0:
-            continue
-        kids = [c for c in skeleton.children(b) if c in mapping]
-        if len(kids) == 1:
-            bone = rest[mapping[kids[0]]] - rest[mapping[b]]
-        elif not kids and joints[mapping[b]].end_offset is not None:
-            bone = joints[mapping[b]].end_offset
-        else:
-            continue
-        d = rm.quat_rotate(to_ours, bone)
-        if np.linalg.norm(d) < 1e-9:
-            continue
-        d /= np.linalg.norm(d)
-        angle = np.degrees(np.arccos(np.clip(np.dot(d, source_dirs[b]), -1.0, 1.0)))
-        if angle > CORRECTION_THRESHOLD_DEG:
-            source_dirs[b] = d
-    corrections = _common.rest_corrections(source_dirs)
-
-    # Global rotations in our axes, rest-corrected; missing bodies follow their parent.
+    frame = _rest_frame(path, joints, rest, mapping)
+    corrections = rest_corrections(joints, rest, mapping, frame)
+    try:
+        to_ours = _file_axes(up_axis, forward_axis, frame)
+    except ValueError as exc:
+        raise _common.fail(path, "forward", str(exc).split(": ", 1)[1]) from None
     g = np.zeros((frame_count, skeleton.BODY_COUNT, 4))
     rot = np.zeros_like(g)
     for b, spec in enumerate(skeleton.SKELETON):
         if b in mapping:
-            g[:, b] = rm.quat_mul(_common.conjugate(glob[:, mapping[b]], to_ours), corrections[b])
+            g[:, b] = rm.quat_mul(rm.quat_mul(np.broadcast_to(to_ours, (frame_count, 4)), glob[mapping[b]]),
+                                  corrections[b])
         else:
             g[:, b] = g[:, spec.parent]
         rot[:, b] = g[:, b] if spec.parent < 0 else rm.quat_mul(rm.quat_conj(g[:, spec.parent]), g[:, b])
+    del g, glob
     root = rm.quat_rotate(to_ours, root_pos) * scale
-    mapped = {mapping[b] for b in mapping}
+    leg_m = float(leg * scale)
+    fps = _common.round_fps(1.0 / frame_time)
+    try:
+        rot, root, how = orient.orient(rot, root, fps, leg_m,
+                                       up=None if up_axis is None else np.array([0.0, 0.0, 1.0]),
+                                       forward=None if forward_axis is None else np.array([1.0, 0.0, 0.0]))
+    except ValueError as exc:
+        raise _common.fail(path, "forward", str(exc).split(": ", 1)[1]) from None
+    rot, foot_pitch = orient.flatten_stance_feet(rot, root, fps, leg_m)
+    _common.check_clip_arrays(path, rot, root)
+    # The file axes that ended up as our up and forward, for `motion info`.
+    axes = orient.describe_axes(rm.quat_mul(how["rotation"], to_ours))
+    mapped = set(mapping.values())
     return MotionClip(
         name=name or path.stem,
-        fps=1.0 / frame_time,
+        fps=fps,
         joint_rot=rot,
         root_pos=root,
         loop=False,
-        source_leg_length=float(leg * scale),
+        source_leg_length=leg_m,
         source_format="bvh",
         mapped_joints=[joints[mapping[b]].name for b in sorted(mapping)],
         dropped_joints=[j.name for i, j in enumerate(joints) if i not in mapped],
-        metadata={"file": path.name, "scale_m_per_unit": scale},
+        metadata={"file": path.name, "scale_m_per_unit": scale, "unit": unit_name, "rig": rig,
+                  "joint_map": {skeleton.BODY_NAMES[b]: joints[mapping[b]].name for b in sorted(mapping)},
+                  "up": axes["up"], "up_found_by": how["up"], "forward": axes["forward"],
+                  "forward_found_by": how["forward"], "foot_pitch_removed_deg": foot_pitch},
     )
 
 
