@@ -322,6 +322,7 @@ def reset_phase_kernel(
     seed: int,
     clip_duration: float,
     random_start: int,
+    start_phase: wp.array(dtype=float),
     # State in:
     done: wp.array(dtype=int),
     step_counter: wp.array(dtype=int),
@@ -329,11 +330,12 @@ def reset_phase_kernel(
     ref_time_out: wp.array(dtype=float),
     episode_length_out: wp.array(dtype=int),
 ):
-    """Reference state initialization: envs that are done restart at a random clip phase (or at 0)."""
+    """Reference state initialization: envs that are done restart at a random clip phase, or (with
+    ``random_start`` 0) at their fixed phase ``start_phase`` [fraction of the clip, 0..1)."""
     env = wp.tid()
     if done[env] == 0:
         return
-    t = 0.0
+    t = start_phase[env] * clip_duration
     if random_start != 0:
         state = wp.rand_init(seed, env + step_counter[0] * done.shape[0])
         t = wp.randf(state) * clip_duration

@@ -87,7 +87,15 @@ PPOSchema = schema_of(PPOConfig, "PPOSchema")
 @dataclass
 class TrainSchema:
     """Run settings. ``device``: auto (CUDA when Warp sees one, else CPU), cpu, cuda:0. ``num_envs``: envs
-    (per rank). ``resume``: false, true (latest checkpoint in the run directory) or a checkpoint path."""
+    (per rank). ``resume``: false, true (latest checkpoint in the run directory) or a checkpoint path.
+    ``init``: where a fresh run's policy starts: ``auto`` (the shipped policy on the CPU, which cannot
+    learn a walk from scratch in minutes; from scratch on CUDA), ``scratch``, ``pretrained``,
+    ``pretrained:<name>`` or a checkpoint path. ``finetune``: ``ppo`` settings applied on top of the
+    group when the run starts from a trained policy (a KL-bounded update, so a small batch cannot undo
+    the walk). ``keep_checkpoints``: the newest checkpoints kept (plus the final one and the one
+    ``latest`` names); 0 keeps all. ``overwrite``: a run directory that already holds a run is refused
+    unless ``resume`` continues it or ``overwrite`` replaces it (its checkpoints, metrics, events and
+    evaluation are removed first)."""
 
     max_iterations: int = 100
     seed: int = 0
@@ -98,11 +106,18 @@ class TrainSchema:
     distributed: bool = False
     progress_bar: bool = True
     evaluate_at_end: bool = True
+    init: str = "auto"
+    finetune: dict[str, Any] = field(default_factory=dict)
+    keep_checkpoints: int = 5
+    overwrite: bool = False
 
 
 @dataclass
 class ExportSchema:
-    """Outputs of evaluation: USD stage, preview PNG, biomechanics report."""
+    """Outputs of evaluation: USD stage, preview PNG, biomechanics report. ``start_phases``: besides clip
+    time 0, each body is also rolled out from this many seeded random phases of the clip
+    (``phase_seed``); success is the fraction of all those rollouts that never terminate (the USD stage,
+    preview and report show the rollout from clip time 0)."""
 
     usd: bool = True
     usd_path: str = "rollout.usdc"
@@ -112,6 +127,8 @@ class ExportSchema:
     settle_seconds: float = 1.0
     character_spacing_m: float = 1.5
     ghost: bool = True
+    start_phases: int = 2
+    phase_seed: int = 0
 
 
 @dataclass

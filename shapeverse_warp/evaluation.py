@@ -1,8 +1,11 @@
-"""Deterministic evaluation of a trained policy, one env per body: USD stage, preview, biomechanics report.
+"""Deterministic evaluation of a trained policy: USD stage, preview, biomechanics report, success table.
 
-Each body of the experiment (``body.bodies``, duplicates removed) gets one env that starts at clip time 0
-and is rolled out for ``export.seconds`` with the policy's mean action. A body that terminates is marked
-(``done``) and its later frames are left out of the analysis; success = no termination.
+Each body of the experiment (``body.bodies``, duplicates removed) is rolled out for ``export.seconds``
+with the policy's mean action from clip time 0 and from ``export.start_phases`` seeded random phases of
+the clip, all in one batch of envs (env i: body i mod B, phase i div B). A rollout that terminates is
+marked (``done``) and its later frames are left out of the analysis. Success of a body = the fraction of
+its start phases whose rollout never terminates; a body *walks* when that is ≥ ``WALKS_AT``. The stage,
+preview and report show the rollouts from clip time 0; ``evaluation.json`` has the per-phase table.
 """
 
 from __future__ import annotations
@@ -22,6 +25,11 @@ from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.kernels.reference.math import quat_rotate
 
 log = logging.getLogger("shapeverse_warp")
+
+WALKS_AT = 0.95
+"""A body walks when at least this fraction of its start phases never terminates."""
+
+SUMMARY_FILE = "evaluation.json"
 
 CONTACT_HEIGHT = 0.01
 """A foot capsule whose lowest point is below this height [m] counts as touching the ground."""
@@ -113,8 +121,69 @@ def reference_rollout(env, body: int, seconds: float) -> Rollout:
                    joint_velocity=one_character(ref["joint_ang_vel"]))
 
 
+def checkpoint_run_dir(checkpoint) -> Path | None:
+    """The run directory a checkpoint argument belongs to: ``RUN`` for ``RUN``, ``RUN/checkpoints``,
+    ``RUN/checkpoints/latest`` or ``RUN/checkpoints/model_N.pt``; None for a shipped policy or a file
+    outside a run directory."""
+    from shapeverse_warp.rl import pretrained
+
+    if not checkpoint or pretrained.is_pretrained(str(checkpoint)):
+        return None
+    path = Path(str(checkpoint)).expanduser()
+    if path.is_file():
+        path = path.parent
+    if path.name == "checkpoints":
+        path = path.parent
+    return path if (path / "checkpoints").is_dir() else None
+
+
+def default_output_argv(argv: list[str]) -> list[str]:
+    """``evaluate.py``'s command line with ``hydra.run.dir=RUN/evaluation`` added when the checkpoint
+    lies in a run directory and no ``hydra.run.dir`` is given: an evaluation lands next to what it
+    evaluates unless told otherwise."""
+    keys = {arg.lstrip("+~").partition("=")[0]: arg.partition("=")[2] for arg in argv if "=" in arg}
+    if "hydra.run.dir" in keys:
+        return argv
+    run_dir = checkpoint_run_dir(keys.get("checkpoint"))
+    return argv if run_dir is None else [*argv, f"hydra.run.dir={run_dir / 'evaluation'}"]
+
+
+def start_phases(count: int, seed: int) -> np.ndarray:
+    """Start phases [fraction of the clip]: 0, then ``count`` seeded uniform ones in [0, 1)."""
+    rng = np.random.default_rng(int(seed))
+    return np.concatenate([[0.0], rng.uniform(0.0, 1.0, size=int(count))]).astype(np.float32)
+
+
+def phase_table(rollout: Rollout, body_count: int, phases: np.ndarray, clip_duration: float) -> dict:
+    """Per body: success over the start phases and MPJPE, from a rollout of ``body_count × len(phases)``
+    characters laid out as env i = (phase i div B, body i mod B)."""
+    from shapeverse_warp.analysis import metrics
+
+    shape = (len(phases), body_count)
+    success = metrics.success(rollout).reshape(shape)
+    mpjpe = metrics.mpjpe(rollout).reshape(shape)
+    done = rollout.done if rollout.done is not None else np.zeros(rollout.body_pos.shape[:2], dtype=bool)
+    alive_frames = (~done.astype(bool)).sum(axis=0).reshape(shape)
+    table = {}
+    for b in range(body_count):
+        name = str(rollout.bodies.names[b])
+        table[name] = {
+            "success_rate": float(success[:, b].mean()),
+            "walks": bool(success[:, b].mean() >= WALKS_AT),
+            "mpjpe_mm": float(np.nanmean(mpjpe[:, b])) if np.isfinite(mpjpe[:, b]).any() else None,
+            "per_phase": [
+                {"phase": float(p), "clip_time_s": float(p * clip_duration), "success": bool(success[k, b]),
+                 "seconds": float(alive_frames[k, b] / rollout.fps),
+                 "mpjpe_mm": float(mpjpe[k, b]) if np.isfinite(mpjpe[k, b]) else None}
+                for k, p in enumerate(phases)
+            ],
+        }
+    return table
+
+
 def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
-    """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview and report into ``out_dir``."""
+    """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview, report and
+    ``evaluation.json`` into ``out_dir``. Returns the checkpoint, bodies, per-body table and outputs."""
     from shapeverse_warp.rl.runner import load_policy, resolve_checkpoint
     from shapeverse_warp.training import build_env
 
@@ -123,15 +192,19 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     checkpoint = resolve_checkpoint(checkpoint)
     policy, _, meta = load_policy(checkpoint, device="cuda:0" if device.startswith("cuda") else "cpu")
     specs = _unique_specs(list(OmegaConf.to_container(cfg.body.bodies, resolve=True)))
-    env = build_env(cfg, device, body_specs=specs, num_envs=len(specs), random_start=False,
+    phases = start_phases(cfg.export.start_phases, cfg.export.phase_seed)
+    env = build_env(cfg, device, body_specs=specs, num_envs=len(specs) * len(phases), random_start=False,
                     max_episode_length=10**9, use_graph=True)
     if meta["num_obs"] != env.num_obs or meta["num_actions"] != env.num_actions:
         raise CheckpointError(
             f"{checkpoint}: policy has {meta['num_obs']} observations / {meta['num_actions']} actions, "
             f"this configuration has {env.num_obs} / {env.num_actions}"
         )
+    env.set_start_phases(np.repeat(phases, len(specs)))
     frames = max(2, int(round(cfg.export.seconds / env.frame_dt)))
-    rollout = rollout_policy(env, policy, frames)
+    everything = rollout_policy(env, policy, frames)
+    table = phase_table(everything, len(specs), phases, env.clip_duration)
+    rollout = everything.select(np.arange(len(specs)))
     out_dir.mkdir(parents=True, exist_ok=True)
     outputs = {}
     if cfg.export.usd:
@@ -149,9 +222,17 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
         names = list(env.bodies.names)
         base = names.index("base") if "base" in names else 0
         reference = reference_rollout(env, base, max(cfg.export.seconds, 4.0 * env.reference.duration))
-        outputs["report"] = str(write_report(out_dir, rollout, reference_rollout=reference,
+        metadata = {name: {"success_rate": row["success_rate"], "start_phases": len(phases)}
+                    for name, row in table.items()}
+        outputs["report"] = str(write_report(out_dir, rollout, reference_rollout=reference, metadata=metadata,
                                              skip_seconds=cfg.export.settle_seconds))
-    success = (~rollout.done[-1]).tolist()
-    log.info("evaluation of %s: success per body %s; outputs %s", checkpoint,
-             dict(zip(env.bodies.names, success)), outputs)
-    return {"checkpoint": str(checkpoint), "bodies": env.bodies.names, "success": success, "outputs": outputs}
+    summary = {"checkpoint": str(checkpoint), "seconds": float(frames * env.frame_dt), "device": device,
+               "start_phases": [float(p) for p in phases], "walks_at": WALKS_AT, "bodies": table}
+    from shapeverse_warp.io.atomic import atomic_output
+
+    with atomic_output(out_dir / SUMMARY_FILE) as tmp:
+        tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    outputs["summary"] = str(out_dir / SUMMARY_FILE)
+    log.info("evaluation of %s over %d start phases: %s", checkpoint, len(phases),
+             ", ".join(f"{name} success {row['success_rate']:.2f}" for name, row in table.items()))
+    return {**summary, "bodies": list(table), "table": table, "outputs": outputs}

@@ -20,20 +20,28 @@ from shapeverse_warp.sim.world import ControlConfig, SimConfig
 log = logging.getLogger("shapeverse_warp")
 
 
-def settings(cfg: DictConfig) -> dict:
-    """Runtime settings objects from a composed config (ConfigError for a key no schema has)."""
+def settings(cfg: DictConfig, finetune: bool = False) -> dict:
+    """Runtime settings objects from a composed config (ConfigError for a key no schema has); with
+    ``finetune``, ``train.finetune`` is applied on top of ``ppo``."""
     check_groups(cfg)
 
     def plain(node):
         return OmegaConf.to_container(node, resolve=True)
 
+    ppo = plain(cfg.ppo)
+    if finetune:
+        overrides = plain(cfg.train.finetune) or {}
+        unknown = sorted(set(overrides) - set(ppo))
+        if unknown:
+            raise ConfigError(f"train.finetune.{unknown[0]}: not a ppo setting; ppo has {', '.join(sorted(ppo))}")
+        ppo.update(overrides)
     reward = plain(cfg.reward)
     return {
         "sim": SimConfig(**plain(cfg.sim)),
         "control": ControlConfig(**plain(cfg.control)),
         "reward": RewardConfig(**{**reward, "weights": tuple(reward["weights"]), "scales": tuple(reward["scales"])}),
         "env": EnvConfig(**plain(cfg.env)),
-        "ppo": PPOConfig(**plain(cfg.ppo)),
+        "ppo": PPOConfig(**ppo),
     }
 
 
@@ -63,6 +71,22 @@ def _resume_target(cfg: DictConfig, run_dir: Path) -> Path | None:
     return path
 
 
+def init_source(cfg: DictConfig, device: str) -> str | None:
+    """Where a fresh run's policy comes from: None (from scratch), ``pretrained[:<name>]`` or a path.
+    ``train.init=auto`` is the shipped policy on the CPU and scratch on CUDA."""
+    init = str(cfg.train.init).strip()
+    if init == "auto":
+        init = "scratch" if device.startswith("cuda") else "pretrained"
+    if init == "scratch":
+        return None
+    from shapeverse_warp.rl import pretrained
+
+    if not pretrained.is_pretrained(init) and not Path(init).exists():
+        raise ConfigError(f"train.init: {init!r} is not auto, scratch, pretrained, pretrained:<name> "
+                          "or an existing checkpoint path")
+    return init
+
+
 def run_training(cfg: DictConfig, run_dir: Path) -> Path | None:
     """Train as configured, in ``run_dir``; returns the final checkpoint path (None on ranks other than 0
     of a distributed run)."""
@@ -83,15 +107,26 @@ def run_training(cfg: DictConfig, run_dir: Path) -> Path | None:
     specs = list(OmegaConf.to_container(cfg.body.bodies, resolve=True))
     offset = (rank * int(cfg.train.num_envs)) % len(specs)
     env = build_env(cfg, device, body_specs=specs[offset:] + specs[:offset], seed=int(cfg.env.seed) + rank)
-    s = settings(cfg)
+    target = _resume_target(cfg, run_dir)
+    init = init_source(cfg, device) if target is None else None
+    s = settings(cfg, finetune=init is not None)
     log.info("device %s, %d envs, bodies %s, clip %s, obs %d, actions %d", device, env.num_envs,
              sorted(set(env.bodies.names)), cfg.motion.clip, env.num_obs, env.num_actions)
     runner = OnPolicyRunner(env, s["ppo"], log_dir=run_dir, device=env.device, seed=cfg.train.seed,
-                            distributed=distributed, progress_bar=cfg.train.progress_bar)
-    target = _resume_target(cfg, run_dir)
+                            distributed=distributed, progress_bar=cfg.train.progress_bar,
+                            keep_checkpoints=int(cfg.train.keep_checkpoints))
     if target is not None:
         path = runner.resume(target)
         log.info("resumed from %s at iteration %d", path, runner.iteration)
+    elif init is not None:
+        path = runner.initialize(init)
+        log.info("init: fine-tuning %s (%s; KL-bounded update: %s); train.init=scratch learns from scratch",
+                 init if str(path) == init else f"{init} = {path}",
+                 "train.init=auto on the CPU" if str(cfg.train.init) == "auto" else f"train.init={cfg.train.init}",
+                 ", ".join(f"{k}={v}" for k, v in OmegaConf.to_container(cfg.train.finetune).items()))
+    else:
+        log.info("init: from scratch (%s)", "train.init=auto on CUDA" if str(cfg.train.init) == "auto"
+                 else "train.init=scratch")
     remaining = int(cfg.train.max_iterations) - runner.iteration
     if remaining > 0:
         runner.learn(remaining, save_interval=int(cfg.train.save_interval))

@@ -345,17 +345,20 @@ def test_time_and_reset_kernels_match_twins(device, rng):
 
     done = (rng.uniform(size=env_count) < 0.5).astype(np.int32)
     done[:2] = [1, 0]
+    phase = rng.uniform(0.0, 1.0, size=env_count)
     for random_start in (1, 0):
         ref_time, ep_len = _f(time_in), _i(length)
-        wp.launch(ki.reset_phase_kernel, dim=env_count, inputs=[17, 1.2667, random_start, _i(done), _i([42])],
-                  outputs=[ref_time, ep_len])
-        want_t, want_len = ri.reset_phase(17, 1.2667, random_start, done, [42], time_in, length)
+        wp.launch(ki.reset_phase_kernel, dim=env_count,
+                  inputs=[17, 1.2667, random_start, _f(phase), _i(done), _i([42])], outputs=[ref_time, ep_len])
+        want_t, want_len = ri.reset_phase(17, 1.2667, random_start, phase, done, [42], time_in, length)
         np.testing.assert_allclose(ref_time.numpy(), want_t, rtol=1e-6, atol=1e-7)
         np.testing.assert_array_equal(ep_len.numpy(), want_len)
         kept = done == 0
         np.testing.assert_allclose(ref_time.numpy()[kept], time_in[kept], rtol=1e-6)
         if random_start:
             assert ((want_t[~kept] >= 0.0) & (want_t[~kept] < 1.2667)).all()
+        else:  # the fixed phase, by hand
+            np.testing.assert_allclose(ref_time.numpy()[~kept], phase[~kept] * 1.2667, rtol=1e-6)
 
 
 def test_action_and_target_kernels_match_twins(device, rng):

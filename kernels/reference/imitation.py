@@ -161,7 +161,7 @@ def randf(state):
     return (state >> 8).astype(np.float64) * (1.0 / 16777216.0), state
 
 
-def reset_phase(seed, clip_duration, random_start, done, step_counter, ref_time, episode_length):
+def reset_phase(seed, clip_duration, random_start, start_phase, done, step_counter, ref_time, episode_length):
     """Twin of ``reset_phase_kernel``: returns (ref_time, episode_length); envs not done keep theirs."""
     done = np.asarray(done)
     env_count = done.shape[0]
@@ -172,7 +172,7 @@ def reset_phase(seed, clip_duration, random_start, done, step_counter, ref_time,
         value, _ = randf(rand_init(seed, env + int(step_counter[0]) * env_count))
         t = value * clip_duration
     else:
-        t = np.zeros(env_count)
+        t = np.asarray(start_phase, dtype=np.float64) * clip_duration
     mask = done != 0
     ref_time[mask] = t[mask]
     episode_length[mask] = 0

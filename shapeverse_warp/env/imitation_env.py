@@ -173,6 +173,7 @@ class ImitationEnv:
         self.episode_length = wp.zeros(n, dtype=int, device=dev)
         self.step_counter = wp.zeros(1, dtype=int, device=dev)
         self.all_envs = wp.ones(n, dtype=int, device=dev)
+        self.start_phase = wp.zeros(n, dtype=float, device=dev)
         self._weights = wp.array(np.asarray(reward_cfg.weights, dtype=np.float32), dtype=float, device=dev)
         self._scales = wp.array(np.asarray(reward_cfg.scales, dtype=np.float32), dtype=float, device=dev)
         self._end_effectors = wp.array([skeleton.body_index(b) for b in skeleton.END_EFFECTORS], dtype=int,
@@ -244,6 +245,14 @@ class ImitationEnv:
         self._capsule_radius = wp.array(bodies.capsule_radius.astype(f32), dtype=float, device=dev)
         self.clip_duration = float(self.reference.duration)
 
+    def set_start_phases(self, phases) -> None:
+        """Fixed start phase per env [fraction of the clip, in [0, 1)], used at every reset when
+        ``random_start`` is off (evaluation from several phases). Host-side call, before ``reset``."""
+        phases = np.asarray(phases, dtype=np.float32).reshape(-1)
+        if phases.shape[0] != self.num_envs or not np.all((phases >= 0.0) & (phases < 1.0)):
+            raise ValueError(f"set_start_phases: expected {self.num_envs} phases in [0, 1), got {phases}")
+        self.start_phase.assign(phases)
+
     def set_bodies(self, bodies: BodyBatch):
         """Replace every env's body in place (no world rebuild); episodes restart. Host-side call, made
         between rollouts (e.g. per-iteration body resampling)."""
@@ -276,8 +285,8 @@ class ImitationEnv:
     def _launch_reset(self, mask):
         """Reset masked envs at a new phase: reference state initialization, masked, on device."""
         wp.launch(ki.reset_phase_kernel, dim=self.num_envs,
-                  inputs=[int(self.cfg.seed), self.clip_duration, int(self.cfg.random_start), mask,
-                          self.step_counter],
+                  inputs=[int(self.cfg.seed), self.clip_duration, int(self.cfg.random_start), self.start_phase,
+                          mask, self.step_counter],
                   outputs=[self.ref_time, self.episode_length], device=self.wp_device)
         self.reference.evaluate(self.ref_time, self.ref_now)
         wp.launch(ki.root_from_reference_kernel, dim=self.num_envs,

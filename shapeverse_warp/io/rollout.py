@@ -57,6 +57,13 @@ class Rollout:
         if self.theta is None:
             self.theta = np.zeros(n, dtype=np.float32)
 
+    def termination_frames(self) -> np.ndarray:
+        """First frame at which each character is flagged as terminated, -1 for none, shape (N,).
+
+        See :func:`termination_frames`.
+        """
+        return termination_frames(self.done, self.frame_count, self.character_count)
+
     @property
     def frame_count(self) -> int:
         """Number of frames T."""
@@ -66,3 +73,37 @@ class Rollout:
     def character_count(self) -> int:
         """Number of characters N."""
         return self.body_pos.shape[1]
+
+    def select(self, index) -> Rollout:
+        """The rollout of a subset of the characters (index: int array, slice or list), in that order."""
+        idx = np.atleast_1d(np.arange(self.character_count)[index])
+
+        def pick(array, axis=1):
+            return None if array is None else np.take(np.asarray(array), idx, axis=axis)
+
+        return Rollout(
+            fps=self.fps, bodies=self.bodies.select(idx), body_pos=pick(self.body_pos),
+            body_quat=pick(self.body_quat), clip_name=self.clip_name, theta=pick(self.theta, axis=0),
+            reference_pos=pick(self.reference_pos), reference_quat=pick(self.reference_quat),
+            joint_q=pick(self.joint_q), foot_contact=pick(self.foot_contact), torque=pick(self.torque),
+            joint_velocity=pick(self.joint_velocity),
+            reward_terms={k: pick(v) for k, v in self.reward_terms.items()}, done=pick(self.done),
+        )
+
+
+def termination_frames(done, frame_count: int, character_count: int) -> np.ndarray:
+    """First frame flagged in ``done`` per character, -1 where the character never terminates.
+
+    Args:
+        done: per-frame termination flags, shape (T, N), or None (no character terminates).
+        frame_count, character_count: T and N.
+
+    Returns:
+        int64 array of shape (N,). Frame ``k`` is the failure state itself (shown at ``k / fps`` s on the
+        USD timeline and in the preview); frames after it may show a character the environment has reset.
+    """
+    if done is None:
+        return np.full(character_count, -1, dtype=np.int64)
+    d = np.asarray(done).astype(bool).reshape(frame_count, character_count)
+    first = np.argmax(d, axis=0).astype(np.int64)
+    return np.where(d.any(axis=0), first, -1)

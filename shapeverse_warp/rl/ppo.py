@@ -12,7 +12,9 @@ random minibatches. Per minibatch, with ρ = π_new(a|o) / π_old(a|o) and advan
 Before each step, with the ``adaptive`` schedule, the KL(π_old‖π_new) of the minibatch (closed form for
 diagonal Gaussians, averaged over ranks) moves the learning rate: ÷1.5 when KL > 2·desired_kl, ×1.5 when
 KL < desired_kl / 2, kept within [min_learning_rate, max_learning_rate]. Gradients are averaged over ranks,
-clipped to a global norm of ``max_grad_norm``, and Adam steps.
+clipped to a global norm of ``max_grad_norm``, and Adam steps. With ``max_kl`` set, the update stops
+for the rest of the iteration at the first minibatch whose KL already exceeds it (a KL early stop, as
+CleanRL's ``target_kl``): a bound on how far one iteration can move the policy, whatever the batch size.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ class PPOConfig:
         activation: hidden activation ("elu", "relu", "tanh", "silu").
         normalize_observations: use the running observation normalizer.
         obs_clip: normalized observations are clipped to [−obs_clip, obs_clip].
+        max_kl: KL early stop per iteration (None: off); see the module docstring.
     """
 
     num_steps_per_env: int = 24
@@ -82,6 +85,7 @@ class PPOConfig:
     activation: str = "elu"
     normalize_observations: bool = True
     obs_clip: float = 5.0
+    max_kl: float | None = None
 
     def validate(self) -> PPOConfig:
         """Raises ConfigError naming the first field that is out of range; returns self."""
@@ -110,6 +114,8 @@ class PPOConfig:
         for name in ("value_loss_coef", "entropy_coef"):
             if float(getattr(self, name)) < 0.0:
                 bad(name, "must be >= 0")
+        if self.max_kl is not None and not float(self.max_kl) > 0.0:
+            bad("max_kl", "must be > 0 or null")
         if not self.actor_hidden_dims or not self.critic_hidden_dims:
             name = "actor_hidden_dims" if not self.actor_hidden_dims else "critic_hidden_dims"
             bad(name, "must not be empty")
@@ -157,7 +163,10 @@ class PPO:
                   "policy/clip_fraction": 0.0}
         sums = {name: torch.zeros((), device=storage.device) for name in totals}
         update_count = 0
+        stopped = False
         for _epoch in range(cfg.num_learning_epochs):
+            if stopped:
+                break
             for batch in storage.minibatches(cfg.num_mini_batches):
                 advantages = batch.advantages
                 if cfg.advantage_normalization == "minibatch":
@@ -174,6 +183,9 @@ class PPO:
                         self.distributed.all_reduce_mean(kl)
                 if cfg.schedule == "adaptive":
                     self._adapt_learning_rate(kl)
+                if cfg.max_kl is not None and update_count > 0 and float(kl) > cfg.max_kl:
+                    stopped = True
+                    break
 
                 ratio = torch.exp(log_probs - batch.old_log_probs)
                 ratio_clipped = ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
@@ -203,6 +215,7 @@ class PPO:
                 update_count += 1
         for name in totals:
             totals[name] = float(sums[name]) / update_count
+        totals["policy/updates"] = update_count
         totals["policy/lr"] = self.learning_rate
         totals["policy/action_std"] = float(policy.action_std.detach().mean())
         return totals

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from shapeverse_warp import signals
 from shapeverse_warp.errors import CheckpointError
 from shapeverse_warp.rl.distributed import DistributedContext
 from shapeverse_warp.rl.networks import ActorCritic
@@ -73,20 +74,46 @@ def _atomic_write(path: Path, write) -> None:
 
 
 def resolve_checkpoint(path_or_dir: str | Path) -> Path:
-    """A checkpoint file from a file path, a run directory (uses ``checkpoints/latest``) or a checkpoints
-    directory (uses ``latest``). Raises CheckpointError when nothing is found."""
+    """A checkpoint file from a file path, a run directory (uses ``checkpoints/latest``), a checkpoints
+    directory or its ``latest`` pointer file (follows ``latest``), or a shipped policy (``pretrained``,
+    ``pretrained:<name>``; see :mod:`shapeverse_warp.rl.pretrained`). Raises CheckpointError when nothing is found."""
+    from shapeverse_warp.rl import pretrained
+
+    if pretrained.is_pretrained(str(path_or_dir)):
+        return pretrained.pretrained_path(str(path_or_dir))
     path = Path(path_or_dir)
-    if path.is_file():
+    if path.is_file() and path.name != LATEST_NAME:
         return path
-    for directory in (path / "checkpoints", path):
-        pointer = directory / LATEST_NAME
+    for pointer in ((path,) if path.is_file() else (path / "checkpoints" / LATEST_NAME, path / LATEST_NAME)):
+        directory = pointer.parent
         if pointer.is_file():
-            name = pointer.read_text().strip()
+            try:
+                name = pointer.read_text().strip()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise CheckpointError(f"{pointer}: unreadable pointer file ({exc})") from None
             target = directory / name
             if not target.is_file():
                 raise CheckpointError(f"{pointer}: points to {name!r}, which does not exist")
             return target
     raise CheckpointError(f"{path}: no checkpoint file and no checkpoints/{LATEST_NAME} pointer")
+
+
+def prune_checkpoints(checkpoint_dir: Path, keep: int) -> list[Path]:
+    """Deletes all but the newest ``keep`` ``model_<iteration>.pt`` files in ``checkpoint_dir``, never the
+    one ``latest`` names; returns the deleted paths."""
+    def iteration(path: Path) -> int:
+        stem = path.stem.removeprefix("model_")
+        return int(stem) if stem.isdigit() else -1
+
+    files = sorted((p for p in checkpoint_dir.glob("model_*.pt") if iteration(p) >= 0), key=iteration)
+    pointer = checkpoint_dir / LATEST_NAME
+    protected = {pointer.read_text().strip()} if pointer.is_file() else set()
+    deleted = []
+    for path in files[:-keep] if keep > 0 else []:
+        if path.name not in protected:
+            path.unlink(missing_ok=True)
+            deleted.append(path)
+    return deleted
 
 
 def _read_checkpoint(path: Path, device: torch.device | str) -> dict:
@@ -243,11 +270,14 @@ class OnPolicyRunner:
         seed: seed of the global generators (rank r uses seed + r).
         distributed: a :class:`DistributedContext` for data-parallel training, or None.
         progress_bar: show a tqdm bar (rank 0 only).
+        keep_checkpoints: after each save, only the newest this many ``model_<iteration>.pt`` stay (the one
+            ``latest`` names always stays, and so does the final one, being the newest); 0 keeps all.
     """
 
     def __init__(self, env: VecEnv, ppo_cfg: PPOConfig, log_dir: str | Path | None = None,
                  device: str | torch.device = "cpu", seed: int = 0,
-                 distributed: DistributedContext | None = None, progress_bar: bool = True):
+                 distributed: DistributedContext | None = None, progress_bar: bool = True,
+                 keep_checkpoints: int = 0):
         self.env = env
         self.cfg = ppo_cfg.validate()
         self.device = torch.device(device)
@@ -258,6 +288,9 @@ class OnPolicyRunner:
         self.is_main = self.rank == 0
         self.log_dir = Path(log_dir) if log_dir is not None else None
         self.progress_bar = progress_bar
+        if int(keep_checkpoints) < 0:
+            raise ValueError(f"keep_checkpoints: must be >= 0, got {keep_checkpoints}")
+        self.keep_checkpoints = int(keep_checkpoints)
         seed_everything(self.seed + self.rank)
 
         self.num_obs = int(env.num_obs)
@@ -401,6 +434,8 @@ class OnPolicyRunner:
         bar = tqdm(total=int(num_iterations), desc="PPO", unit="it", dynamic_ncols=True,
                    disable=not (self.progress_bar and self.is_main))
         samples_per_iteration = self.cfg.num_steps_per_env * self.env.num_envs * self.world_size
+        stopped = None
+        signals.defer(True)  # SIGINT/SIGTERM (when train.py handles them): finish the iteration, save, stop
         try:
             while self.iteration < last:
                 start = time.time()
@@ -433,10 +468,19 @@ class OnPolicyRunner:
                 bar.set_postfix(reward=f"{row['episode/return_mean']:.3g}" if row["episode/return_mean"] != ""
                                 else "-", sps=f"{row['perf/samples_per_s']:.0f}")
                 bar.update(1)
+                stopped = signals.stop_requested(self.distributed)
+                if stopped is not None:
+                    break
                 if save_interval and self.iteration % save_interval == 0 and self.iteration < last:
                     self._save_to_log_dir()
             self._save_to_log_dir()
+            if stopped is None and (self.distributed is None or self.world_size == 1):
+                stopped = signals.pending()  # a signal during the last iteration's save
+            if stopped is not None:
+                checkpoint = self.log_dir / "checkpoints" / f"model_{self.iteration}.pt" if self.log_dir else None
+                raise signals.TrainingStopped(stopped, self.iteration, checkpoint)
         finally:
+            signals.defer(False)
             bar.close()
             if self._writer is not None:
                 self._writer.flush()
@@ -461,6 +505,8 @@ class OnPolicyRunner:
         self.save(path)
         if self.is_main:
             _atomic_write(checkpoint_dir / LATEST_NAME, lambda file: file.write(f"{path.name}\n".encode()))
+            if self.keep_checkpoints:
+                prune_checkpoints(checkpoint_dir, self.keep_checkpoints)
 
     def _rank_state(self) -> dict:
         env_state = None
@@ -563,6 +609,44 @@ class OnPolicyRunner:
         else:
             seed_everything(self.seed + self.rank)
         return data
+
+    def initialize(self, path_or_spec: str | Path) -> Path:
+        """Starts a new run from a trained policy (a fine-tune): network and observation statistics come
+        from the checkpoint; iteration, optimizer, RNG and env state stay fresh.
+
+        A checkpoint with fewer observations than this env is accepted when the extra observations are
+        appended at the end (e.g. θ in the θ-conditioned mode): their input weights start at zero and
+        their statistics at mean 0, variance 1, so the policy starts out acting exactly as the checkpoint.
+
+        Raises:
+            CheckpointError: unreadable file, another action size, or more observations than this env.
+        """
+        path = resolve_checkpoint(path_or_spec)
+        data = _read_checkpoint(path, self.device)
+        if int(data["num_actions"]) != self.num_actions:
+            raise CheckpointError(f"{path}: num_actions is {data['num_actions']} in the checkpoint but "
+                                  f"{self.num_actions} in this env")
+        extra = self.num_obs - int(data["num_obs"])
+        if extra < 0:
+            raise CheckpointError(f"{path}: num_obs is {data['num_obs']} in the checkpoint but "
+                                  f"{self.num_obs} in this env")
+        model = dict(data["model"])
+        normalizer = dict(data["normalizer"])
+        if extra > 0:
+            for key in ("actor.0.weight", "critic.0.weight"):
+                weight = model[key]
+                model[key] = torch.cat([weight, weight.new_zeros(weight.shape[0], extra)], dim=1)
+            normalizer["mean"] = torch.cat([normalizer["mean"], normalizer["mean"].new_zeros(extra)])
+            normalizer["var"] = torch.cat([normalizer["var"], normalizer["var"].new_ones(extra)])
+        try:
+            self.actor_critic.load_state_dict(model)
+            self.normalizer.load_state_dict(normalizer)
+        except (RuntimeError, KeyError) as exc:
+            raise CheckpointError(f"{path}: does not fit this network ({exc})") from exc
+        if self.distributed is not None and self.distributed.world_size > 1:
+            self.distributed.broadcast_module(self.actor_critic)
+            self.distributed.broadcast_module(self.normalizer)
+        return path
 
     def resume(self, path_or_dir: str | Path) -> Path:
         """Resumes from a checkpoint file or a run directory (its ``checkpoints/latest``); returns the file
