@@ -40,9 +40,18 @@ class BodySchema:
 
 @dataclass
 class MotionSchema:
-    """Reference clip: an embedded name (walk, run) or a file path (AMASS .npz, .bvh, DeepMimic .txt/.json)."""
+    """Reference clip: an embedded name (walk, run) or a file path (AMASS .npz, .bvh, DeepMimic .txt/.json).
+
+    For files (null: detected; see docs/MOTION.md): ``unit`` (m, cm, mm, inch, cmu or metres per unit),
+    ``up`` / ``forward`` (the file's axes: x, y, z, -x, -y, -z), ``joint_map`` (a JSON/YAML file, or a
+    mapping, of {file joint: canonical body}). ``shapeverse_warp.motion.load_motion(cfg.motion)`` reads
+    them all."""
 
     clip: str = "walk"
+    unit: Optional[str] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
+    up: Optional[str] = None  # noqa: UP045
+    forward: Optional[str] = None  # noqa: UP045
+    joint_map: Any = None
 
 
 def _omegaconf_type(annotation):

@@ -46,7 +46,7 @@ def test_amass_round_trip(tmp_path, rng, width):
     path = tmp_path / "subject_poses.npz"
     write_amass(clip, path, width=width)
     assert detect_format(path) == "amass"
-    back = load_motion(path)
+    back = load_motion(path, forward="x")  # a random clip travels anywhere: keep the file's axes
     assert back.fps == 50.0 and back.source_gender == "female" and back.frame_count == clip.frame_count
     np.testing.assert_allclose(back.source_betas, clip.source_betas)
     assert _angle_error_deg(back.joint_rot, clip.joint_rot).max() < 1e-6
@@ -62,7 +62,7 @@ def test_amass_axes_against_scipy(tmp_path):
     poses[:, 3 * 4:3 * 4 + 3] = [0.7, 0.0, 0.0]  # SMPL left knee
     path = tmp_path / "a.npz"
     np.savez(path, poses=poses, trans=np.zeros((2, 3)), mocap_framerate=np.array(120.0), gender=np.array(b"male"))
-    clip = load_motion(path)
+    clip = load_motion(path, forward="x")  # the file's own axes (by default it would be turned to face +X)
     knee = clip.joint_rot[0, skeleton.body_index("left_knee")]
     np.testing.assert_allclose(rm.quat_to_rotvec(knee), [0.0, 0.7, 0.0], atol=1e-12)
     root = clip.joint_rot[0, 0]

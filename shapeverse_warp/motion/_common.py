@@ -55,7 +55,7 @@ def check_fps(path, field: str, fps: float) -> float:
     """Raise unless ``MIN_FPS <= fps <= MAX_FPS``; return it as a float."""
     fps = float(fps)
     if not np.isfinite(fps) or not MIN_FPS <= fps <= MAX_FPS:
-        raise fail(path, field, f"frame rate {fps:g} Hz is outside {MIN_FPS:g}..{MAX_FPS:g} Hz")
+        raise fail(path, field, f"frame rate {fps:g} Hz must be positive and within {MIN_FPS:g}..{MAX_FPS:g} Hz")
     return fps
 
 

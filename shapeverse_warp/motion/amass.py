@@ -30,7 +30,7 @@ import numpy as np
 
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.kernels.reference import math as rm
-from shapeverse_warp.motion import _common
+from shapeverse_warp.motion import _common, orient
 from shapeverse_warp.motion.clip import MotionClip
 
 POSE_WIDTHS = {72: "SMPL", 156: "SMPL-H", 165: "SMPL-X"}
@@ -68,8 +68,16 @@ def _numeric(path, key, value, ndim) -> np.ndarray:
     return arr
 
 
-def load_amass(path, fps: float | None = None, name: str | None = None) -> MotionClip:
-    """Read an AMASS .npz onto the canonical skeleton (``fps`` overrides a missing frame rate)."""
+def load_amass(path, fps: float | None = None, name: str | None = None, unit=None, up=None,
+               forward=None) -> MotionClip:
+    """Read an AMASS .npz onto the canonical skeleton.
+
+    Args:
+        fps: frame rate [Hz] for files without one.
+        unit: metres per ``trans`` unit (``m`` by default: AMASS is in metres), as for BVH.
+        up, forward: world axes (``"z"``, ``"-y"`` ...) that are up and forward. Default: up is +Z (AMASS's
+            convention) and forward the travel (or facing) direction, turned to +X.
+    """
     path = Path(path)
     data = _load_arrays(path)
     if "poses" not in data:
@@ -81,12 +89,25 @@ def load_amass(path, fps: float | None = None, name: str | None = None) -> Motio
     if width not in POSE_WIDTHS:
         raise _common.fail(path, "poses", f"width {width} is not SMPL (72), SMPL-H (156) or SMPL-X (165)")
     _common.check_finite(path, "poses", poses)
+    _common.check_magnitude(path, "poses", poses, _common.MAX_ANGLE_RAD, "rad")
     if "trans" not in data:
         raise _common.fail(path, "trans", "missing key")
     trans = _numeric(path, "trans", data["trans"], 2)
     if trans.shape != (frame_count, 3):
         raise _common.fail(path, "trans", f"expected shape ({frame_count}, 3), got {trans.shape}")
     _common.check_finite(path, "trans", trans)
+    try:
+        scale = 1.0 if unit is None else orient.parse_unit(unit)
+    except ValueError as exc:
+        raise _common.fail(path, "unit", str(exc).split(": ", 1)[1]) from None
+    trans = trans * scale
+    _common.check_magnitude(path, "trans", trans, _common.MAX_ROOT_M, "m")
+    axes = {}
+    for key, value in (("up", up), ("forward", forward)):
+        try:
+            axes[key] = None if value is None else orient.parse_axis(value, key)
+        except ValueError as exc:
+            raise _common.fail(path, key, str(exc).split(": ", 1)[1]) from None
     rate_key = next((k for k in ("mocap_framerate", "mocap_frame_rate") if k in data), None)
     if rate_key is not None:
         rate = float(_numeric(path, rate_key, data[rate_key], 0))
@@ -94,8 +115,7 @@ def load_amass(path, fps: float | None = None, name: str | None = None) -> Motio
         rate = float(fps)
     else:
         raise _common.fail(path, "mocap_framerate", "missing key (nor mocap_frame_rate)")
-    if not np.isfinite(rate) or rate <= 0.0:
-        raise _common.fail(path, rate_key or "fps", f"frame rate must be positive, got {rate}")
+    rate = _common.round_fps(_common.check_fps(path, rate_key or "fps", rate))
     betas = None
     if "betas" in data:
         betas = _numeric(path, "betas", data["betas"], 1)
@@ -115,11 +135,20 @@ def load_amass(path, fps: float | None = None, name: str | None = None) -> Motio
         q = smpl_local[:, skeleton.SMPL_INDEX[b]]
         rot[:, b] = rm.quat_mul(q, rm.quat_conj(s)) if b == 0 else _common.conjugate(q, s)
     dropped = ["left_hand", "right_hand"] if width == 72 else [f"{POSE_WIDTHS[width]} joints 22-{width // 3 - 1}"]
+    root = trans + SMPL_MEAN_PELVIS
+    try:
+        rot, root, how = orient.orient(rot, root, rate, SMPL_MEAN_LEG_LENGTH,
+                                       up=np.array([0.0, 0.0, 1.0]) if axes["up"] is None else axes["up"],
+                                       forward=axes["forward"])
+    except ValueError as exc:
+        raise _common.fail(path, "forward", str(exc).split(": ", 1)[1]) from None
+    _common.check_clip_arrays(path, rot, root)
+    described = orient.describe_axes(how["rotation"])
     return MotionClip(
         name=name or path.stem,
         fps=rate,
         joint_rot=rot,
-        root_pos=trans + SMPL_MEAN_PELVIS,
+        root_pos=root,
         loop=False,
         source_leg_length=SMPL_MEAN_LEG_LENGTH,
         source_betas=betas,
@@ -127,7 +156,11 @@ def load_amass(path, fps: float | None = None, name: str | None = None) -> Motio
         source_format="amass",
         mapped_joints=[SMPL_JOINT_NAMES[i] for i in skeleton.SMPL_INDEX],
         dropped_joints=dropped,
-        metadata={"file": path.name, "layout": POSE_WIDTHS[width]},
+        metadata={"file": path.name, "layout": POSE_WIDTHS[width], "rig": "smpl (positional)",
+                  "unit": "m" if unit is None else str(unit), "scale_m_per_unit": scale,
+                  "up": described["up"], "up_found_by": "given" if axes["up"] is not None else "convention",
+                  "forward": described["forward"], "forward_found_by": how["forward"],
+                  "joint_map": {b: SMPL_JOINT_NAMES[i] for b, i in zip(skeleton.BODY_NAMES, skeleton.SMPL_INDEX)}},
     )
 
 

@@ -2,12 +2,45 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
+import re
 
 import numpy as np
 
 from shapeverse_warp.body import skeleton
+from shapeverse_warp.errors import ConfigError, MotionFormatError
 from shapeverse_warp.kernels.reference import math as rm
+
+MAX_OUTPUT_FPS = 1000.0
+"""Highest ``--fps`` of ``motion retarget`` [Hz]."""
+MAX_CYCLES = 1000
+"""Most ``--cycles`` of ``motion retarget``."""
+MAX_OUTPUT_FRAMES = 1_000_000
+"""Most frames ``motion retarget`` writes (duration x cycles x fps)."""
+# Values that start with "-" but are not options: numbers and lists of them (--betas -0.9,1.7) and signed
+# axes (--forward -x), so that they need no "=".
+_VALUE_LIKE = re.compile(r"^-(\d|\.\d|inf|nan|[xyz]$)", re.IGNORECASE)
+
+
+def _add_loader_arguments(parser) -> None:
+    group = parser.add_argument_group("reading motion files")
+    group.add_argument("--unit", metavar="U", help="file units: m, cm, mm, inch, cmu or metres per unit "
+                                                   "(default: detected from the leg length)")
+    group.add_argument("--up", metavar="AXIS", help="the file's up axis: x, y, z, -x, -y, -z "
+                                                    "(default: detected from the motion)")
+    group.add_argument("--forward", metavar="AXIS", help="the file's forward axis (default: the travel "
+                                                         "direction, else the facing direction)")
+    group.add_argument("--joint-map", metavar="FILE", help="JSON/YAML {file joint: canonical body} for rigs "
+                                                           "the built-in maps do not cover")
+    parser._negative_number_matcher = _VALUE_LIKE  # argparse's hook for values that look like options
+
+
+def _load(args, name):
+    from shapeverse_warp.motion.loaders import load_motion
+
+    return load_motion(name, unit=args.unit, up=args.up, forward=args.forward, joint_map=args.joint_map)
 
 
 def register(subparsers) -> None:
@@ -16,50 +49,94 @@ def register(subparsers) -> None:
 
     parser = subparsers.add_parser("motion", help="reference motions: inspect and retarget")
     sub = parser.add_subparsers(dest="motion_command", metavar="SUBCOMMAND")
-    info = sub.add_parser("info", help="frames, fps, duration, joints mapped / dropped of a clip")
+    info = sub.add_parser("info", help="frames, fps, duration, units, axes, joints mapped / dropped of a clip")
     info.add_argument("motion", metavar="FILE", help="embedded clip (walk, run) or a motion file")
     info.add_argument("--json", metavar="PATH", help="also write the summary as JSON")
+    _add_loader_arguments(info)
     info.set_defaults(func=_info)
     retarget = sub.add_parser("retarget", help="retarget a clip to a body, write per-frame reference data")
     retarget.add_argument("--motion", default="walk", help="embedded clip (walk, run) or a motion file")
-    retarget.add_argument("--cycles", type=int, default=1, help="clip cycles to write (looping clips)")
-    retarget.add_argument("--fps", type=float, default=None, help="output frame rate [Hz] (default the clip's)")
+    retarget.add_argument("--cycles", type=str, default="1", help="clip cycles to write (looping clips)")
+    retarget.add_argument("--fps", type=str, default=None, help="output frame rate [Hz] (default the clip's)")
     retarget.add_argument("--json", metavar="PATH", help="per-frame reference data (JSON)")
     retarget.add_argument("--usd", metavar="PATH", help="the retargeted reference as a USD stage (.usda/.usd)")
     retarget.add_argument("--device", default="cpu", help="Warp device (default cpu)")
+    _add_loader_arguments(retarget)
     select.add_body_arguments(retarget)
     retarget.set_defaults(func=_retarget)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
 
 
+def _positive(text, flag, limit, integer=False):
+    """``--fps`` / ``--cycles``: a finite number in (0, limit] (an integer >= 1 for ``integer``)."""
+    try:
+        value = int(text) if integer else float(text)
+    except (TypeError, ValueError):
+        kind = "an integer" if integer else "a number"
+        raise ConfigError(f"{flag}: {text!r} is not {kind}") from None
+    if not math.isfinite(value) or value <= 0 or value > limit:
+        raise ConfigError(f"{flag}: {text} must be {'>= 1' if integer else 'positive'} and at most {limit:g}")
+    return value
+
+
 def clip_summary(clip) -> dict:
-    """The ``motion info`` fields of a clip."""
+    """The ``motion info`` fields of a clip (lengths in metres, speeds in m/s)."""
+    from shapeverse_warp.motion import _common
+
+    meta = clip.metadata
+    joint_map = dict(meta.get("joint_map", {}))
     return {
         "name": clip.name,
         "format": clip.source_format,
+        "rig": meta.get("rig"),
+        "unit": meta.get("unit", "m"),
+        "scale_m_per_unit": meta.get("scale_m_per_unit", 1.0),
+        "up": meta.get("up", "z"),
+        "up_found_by": meta.get("up_found_by", "convention"),
+        "forward": meta.get("forward", "x"),
+        "forward_found_by": meta.get("forward_found_by", "convention"),
         "frames": clip.frame_count,
-        "fps": round(clip.fps, 6),
+        "fps": round(_common.round_fps(clip.fps), 6),
         "duration_s": round(clip.duration, 6),
         "loop": clip.loop,
-        "mean_speed_m_s": round(clip.mean_speed(), 4),
+        "leg_length_m": round(clip.source_leg_length, 4),
         "source_leg_length_m": round(clip.source_leg_length, 4),
+        "path_length_m": round(clip.path_length(), 4),
+        "mean_speed_m_s": round(clip.path_speed(), 4),
+        "net_speed_m_s": round(clip.mean_speed(), 4),
+        "joint_map": joint_map,
         "joints_mapped": list(clip.mapped_joints),
         "joints_dropped": list(clip.dropped_joints),
+        "bodies_unmapped": [b for b in skeleton.BODY_NAMES if joint_map and b not in joint_map],
     }
 
 
-def _info(args) -> int:
-    from shapeverse_warp.motion.loaders import load_motion
+def _axis_text(value) -> str:
+    return value if isinstance(value, str) else "(" + ", ".join(f"{v:g}" for v in value) + ")"
 
-    clip = load_motion(args.motion)
-    summary = clip_summary(clip)
-    print(f"{args.motion}: {summary['format']}, {summary['frames']} frames at {summary['fps']:g} Hz, "
-          f"{summary['duration_s']:.3f} s, {'looping' if clip.loop else 'not looping'}, "
-          f"mean speed {summary['mean_speed_m_s']:.3f} m/s")
-    print(f"joints mapped ({len(clip.mapped_joints)}): {', '.join(clip.mapped_joints) or '-'}")
-    print(f"joints dropped ({len(clip.dropped_joints)}): {', '.join(clip.dropped_joints) or '-'}")
+
+def _info(args) -> int:
+    clip = _load(args, args.motion)
+    s = clip_summary(clip)
+    print(f"{args.motion}: {s['format']}, {s['frames']} frames at {s['fps']:g} Hz, {s['duration_s']:.3f} s, "
+          f"{'looping' if clip.loop else 'not looping'}")
+    unit = f"{s['unit']} ({s['scale_m_per_unit']:g} m per unit)" if s["unit"] not in (None, "m") else "m"
+    print(f"units {unit}, up {_axis_text(s['up'])} ({s['up_found_by']}), forward {_axis_text(s['forward'])} "
+          f"({s['forward_found_by']}), leg length {s['leg_length_m']:.3f} m")
+    print(f"path {s['path_length_m']:.3f} m, mean speed along it {s['mean_speed_m_s']:.3f} m/s "
+          f"(net {s['net_speed_m_s']:.3f} m/s)")
+    pairs = [f"{joint}->{body}" for body, joint in s["joint_map"].items()]
+    print(f"joints mapped ({len(clip.mapped_joints)}{', rig ' + s['rig'] if s['rig'] else ''}): "
+          f"{', '.join(pairs) or ', '.join(clip.mapped_joints) or '-'}")
+    dropped = clip.dropped_joints
+    shown = ", ".join(dropped[:40]) + (f", ... ({len(dropped) - 40} more)" if len(dropped) > 40 else "")
+    print(f"joints dropped ({len(dropped)}): {shown or '-'}")
+    if s["bodies_unmapped"]:
+        print(f"bodies without a joint ({len(s['bodies_unmapped'])}, kept at rest): "
+              f"{', '.join(s['bodies_unmapped'])}; map them with --joint-map FILE "
+              "(JSON/YAML {file joint: body})")
     if args.json:
-        _write_json(args.json, summary)
+        _write_json(args.json, s)
     return 0
 
 
@@ -75,6 +152,11 @@ def retarget_data(clip, bodies, device="cpu", fps=None, cycles=1) -> tuple[dict,
 
     ref = ReferenceMotion(clip, bodies, device)
     out = ref.evaluate_clip(0, fps=fps, cycles=max(int(cycles), 1) if clip.loop else 1)
+    for key in ("body_pos", "body_quat", "com"):
+        bad = np.argwhere(~np.isfinite(out[key]))
+        if len(bad):
+            raise MotionFormatError(f"{clip.name}: retargeted {key} is not finite at frame {int(bad[0][0])} "
+                                    "(a degenerate motion file?)")
     flexion = {}
     for side in ("left", "right"):
         b = skeleton.body_index(f"{side}_knee")
@@ -101,23 +183,38 @@ def retarget_data(clip, bodies, device="cpu", fps=None, cycles=1) -> tuple[dict,
 
 def _retarget(args) -> int:
     from shapeverse_warp.body import select
-    from shapeverse_warp.motion.loaders import load_motion
 
-    clip = load_motion(args.motion)
+    fps = None if args.fps is None else _positive(args.fps, "--fps", MAX_OUTPUT_FPS)
+    cycles = _positive(args.cycles, "--cycles", MAX_CYCLES, integer=True)
+    clip = _load(args, args.motion)
     bodies = select.bodies_from_args(args)
+    frames = clip.duration * (cycles if clip.loop else 1) * (fps or clip.fps) + 1
+    if frames > MAX_OUTPUT_FRAMES:
+        raise ConfigError(f"--fps/--cycles: {frames:.0f} frames to write, more than {MAX_OUTPUT_FRAMES}")
 
-    doc, out = retarget_data(clip, bodies, device=args.device, fps=args.fps, cycles=args.cycles)
-    if args.json:
-        _write_json(args.json, doc)
+    doc, out = retarget_data(clip, bodies, device=args.device, fps=fps, cycles=cycles)
+    text = json.dumps(doc, allow_nan=False) + "\n" if args.json else None
+    rollout = None
     if args.usd:
         from shapeverse_warp.io.rollout import Rollout
-        from shapeverse_warp.io.usd import write_usd
 
         pos = out["body_pos"][:, None].astype(np.float32)
         quat = out["body_quat"][:, None].astype(np.float32)
         rollout = Rollout(fps=doc["fps"], bodies=bodies, body_pos=pos, body_quat=quat, clip_name=clip.name,
                           reference_pos=pos, reference_quat=quat)
-        write_usd(rollout, args.usd, ghost=False, progress=False)
+    # All outputs or none: each is written to a temporary name, and all are renamed only once every one
+    # of them is complete.
+    from shapeverse_warp.io.atomic import atomic_output
+
+    with contextlib.ExitStack() as stack:
+        if args.json:
+            tmp = stack.enter_context(atomic_output(args.json))
+            tmp.write_text(text)
+        if args.usd:
+            from shapeverse_warp.io.usd import write_usd
+
+            tmp = stack.enter_context(atomic_output(args.usd))
+            write_usd(rollout, tmp, ghost=False, progress=False)
     left = doc["knee_flexion_deg"]["left"]
     print(f"{clip.name} on {bodies.names[0]} ({doc['height_m']:.2f} m, {doc['mass_kg']:.1f} kg): "
           f"{doc['frames']} frames at {doc['fps']:g} Hz, root lift {doc['root_lift_m'] * 1000:.1f} mm, "
@@ -131,5 +228,6 @@ def _retarget(args) -> int:
 def _write_json(path, doc) -> None:
     from shapeverse_warp.io.atomic import atomic_output
 
+    text = json.dumps(doc, allow_nan=False) + "\n"
     with atomic_output(path) as tmp:
-        tmp.write_text(json.dumps(doc) + "\n")
+        tmp.write_text(text)

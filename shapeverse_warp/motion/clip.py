@@ -103,6 +103,17 @@ class MotionClip:
         """Mean ground speed over the clip [m/s] (cycle displacement / duration)."""
         return float(np.linalg.norm(self.cycle_displacement()) / self.duration) if self.duration > 0 else 0.0
 
+    def path_length(self) -> float:
+        """Length of the root's ground-plane path [m], the pelvis sway smoothed out
+        (:func:`shapeverse_warp.motion.orient.path_length`)."""
+        from shapeverse_warp.motion.orient import path_length
+
+        return path_length(self.root_pos, self.fps)
+
+    def path_speed(self) -> float:
+        """Mean speed along the root's path [m/s] (a figure-8 walk has a mean speed, not only a net one)."""
+        return self.path_length() / self.duration if self.duration > 0 else 0.0
+
     # --- sampling ------------------------------------------------------------------------------------
     def sample(self, times) -> tuple[np.ndarray, np.ndarray]:
         """Pose at arbitrary times [s]: (root_pos (S, 3) [m], joint_rot (S, B, 4)).

@@ -159,13 +159,20 @@ def load_deepmimic(path, text: str | None = None, name: str | None = None) -> Mo
     :class:`~shapeverse_warp.errors.MotionFormatError` naming the file and field for bad input.
     """
     path = Path(path)
-    text = path.read_text() if text is None else text
+    text = _common.read_text(path) if text is None else text.lstrip("\ufeff")
     loop, values = _parse(path, text)
     frame_count = len(values)
     dt = values[:, 0]
     if frame_count > 1 and np.any(dt[:-1] <= 0.0):
         i = int(np.flatnonzero(dt[:-1] <= 0.0)[0])
         raise _common.fail(path, f"Frames[{i}][0]", f"frame duration dt must be positive, got {dt[i]}")
+    limits = [(c, _common.MAX_ROOT_M, "m") for c in (1, 2, 3)] + \
+        [(c, _common.MAX_ANGLE_RAD, "rad") for c in (20, 29, 34, 43)]  # root position, hinge angles
+    for column, limit, unit in limits:
+        bad = np.flatnonzero(np.abs(values[:, column]) > limit)
+        if len(bad):
+            raise _common.fail(path, f"Frames[{bad[0]}][{column}]", f"value {values[bad[0], column]:g} {unit} is "
+                                                                    f"beyond ±{limit:g} {unit}")
     quats = {}
     for joint, start, count, _ in LAYOUT:
         if count == 4:
@@ -193,10 +200,11 @@ def load_deepmimic(path, text: str | None = None, name: str | None = None) -> Mo
     root = dm_vector_to_ours(values[:, 1:4])
     if frame_count > 1 and np.ptp(dt[:-1]) > 1.0e-6:
         times = np.concatenate([[0.0], np.cumsum(dt[:-1])])
-        fps = (frame_count - 1) / times[-1]
+        fps = _common.check_fps(path, "Frames[:][0] (dt)", (frame_count - 1) / times[-1])
         root, rot = _common.resample_uniform(times, root, rot, fps)
     else:
-        fps = 1.0 / dt[0] if dt[0] > 0 else 30.0
+        fps = _common.check_fps(path, "Frames[0][0] (dt)", 1.0 / dt[0]) if dt[0] > 0 else 30.0
+    _common.check_clip_arrays(path, rot, root)
     return MotionClip(
         name=name or path.stem,
         fps=fps,
@@ -208,7 +216,8 @@ def load_deepmimic(path, text: str | None = None, name: str | None = None) -> Mo
         source_format="deepmimic",
         mapped_joints=[j for j, *_ in LAYOUT],
         dropped_joints=["right_wrist (fixed)", "left_wrist (fixed)"],
-        metadata={"file": path.name},
+        metadata={"file": path.name, "rig": "deepmimic humanoid3d (positional)", "unit": "m", "up": "y",
+                  "up_found_by": "convention", "forward": "x", "forward_found_by": "convention"},
     )
 
 

@@ -109,24 +109,48 @@ def load_native(path) -> MotionClip:
     return clip
 
 
+FILE_OPTIONS = {"bvh": ("unit", "joint_map", "up", "forward", "scale", "name_map", "name"),
+                "amass": ("unit", "up", "forward", "fps", "name"), "deepmimic": ("name",), "native": ()}
+"""Loader options each format takes (others are refused, naming the option)."""
+CONFIG_OPTIONS = ("unit", "joint_map", "up", "forward")
+"""Keys of the ``motion`` config group (besides ``clip``) that are loader options."""
+
+
 def load_motion(name_or_path, **options) -> MotionClip:
     """Load an embedded clip (``"walk"``, ``"run"``) or a motion file (format detected from content).
 
-    ``options`` go to the format's loader (e.g. ``scale`` and ``name_map`` for BVH).
+    ``name_or_path`` may also be a mapping with ``clip`` and the loader options (the ``motion`` config
+    group: ``clip``, ``unit``, ``joint_map``, ``up``, ``forward``; null values are not passed).
+    ``options`` go to the format's loader: BVH takes ``unit``, ``joint_map``, ``up``, ``forward``; AMASS
+    ``unit``, ``up``, ``forward``, ``fps``. Options that are None are ignored; others for a format that
+    does not take them are an error.
 
     Raises:
-        MotionFormatError: unknown name, missing file, or a file that cannot be read (the message names
-            the file and the field).
+        MotionFormatError: unknown name, missing file, an option the format does not take, or a file that
+            cannot be read (the message names the file and the field).
     """
+    if hasattr(name_or_path, "keys") and hasattr(name_or_path, "get"):
+        config = name_or_path
+        if "clip" not in config:
+            raise MotionFormatError("motion.clip: missing (an embedded clip name or a motion file path)")
+        for key in CONFIG_OPTIONS:
+            if key in config and config.get(key) is not None:
+                options.setdefault(key, config.get(key))
+        name_or_path = config.get("clip")
+    options = {k: v for k, v in options.items() if v is not None}
     key = str(name_or_path)
     if key in EMBEDDED and not Path(key).exists():
+        _refuse_options(key, "embedded clip", (), options)
         clip = load_native(embedded_path(key))
         clip.source_format = "embedded"
         return clip
     path = Path(key).expanduser()
     if not path.exists():
         raise MotionFormatError(f"{path}: no such motion file (embedded clips: {', '.join(EMBEDDED)})")
+    if path.is_dir():
+        raise MotionFormatError(f"{path}: is a folder, not a motion file")
     kind = detect_format(path)
+    _refuse_options(path, f"{kind} file", FILE_OPTIONS[kind], options)
     if kind == "native":
         return load_native(path)
     if kind == "amass":
@@ -140,3 +164,11 @@ def load_motion(name_or_path, **options) -> MotionClip:
     from shapeverse_warp.motion.deepmimic import load_deepmimic
 
     return load_deepmimic(path, **options)
+
+
+def _refuse_options(path, what: str, allowed, options: dict) -> None:
+    for option in options:
+        if option not in allowed:
+            takers = [k for k, v in FILE_OPTIONS.items() if option in v]
+            raise MotionFormatError(f"{path}: {option}: a {what} takes no {option} option (it applies to "
+                                    f"{' and '.join(takers) or 'no'} files)")
