@@ -28,6 +28,7 @@ import numpy as np
 
 from shapeverse_warp.analysis._common import AnalysisError, alive_mask, check_array, hinge_angle
 from shapeverse_warp.body.skeleton import FOOT_BODIES, body_index
+from shapeverse_warp.io.rollout import termination_frames
 from shapeverse_warp.kernels.reference.math import quat_rotate
 
 CYCLE_SAMPLES = 101
@@ -251,6 +252,12 @@ class GaitResult:
         com_curves: normalized whole-body COM vertical displacement, same normalization, shape (C, 101).
         per_cycle: per-cycle parameter values, name -> list (one value per cycle or per step).
         summary: name -> {"mean", "sd", "n"} across cycles (or steps).
+        frame_count: frames in the rollout (T).
+        termination_frame: first frame flagged in ``Rollout.done``, -1 when the character never terminates.
+        skip_seconds: the settling period [s] no cycle may overlap.
+        cycle_seconds: (min, max) duration of a kept cycle [s].
+        rejected_cycle_seconds: durations [s] of left heel strike pairs (all frames valid) discarded for
+            being outside ``cycle_seconds``.
     """
 
     fps: float
@@ -265,11 +272,69 @@ class GaitResult:
     com_curves: np.ndarray
     per_cycle: dict = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
+    frame_count: int = 0
+    termination_frame: int = -1
+    skip_seconds: float = 0.0
+    cycle_seconds: tuple = (0.3, 3.0)
+    rejected_cycle_seconds: list = field(default_factory=list)
 
     @property
     def cycle_count(self) -> int:
         """Number of complete left gait cycles analysed."""
         return len(self.cycles)
+
+    @property
+    def terminated_at(self) -> float | None:
+        """Time of the termination frame [s] (frame / fps), None when the character never terminates."""
+        return None if self.termination_frame < 0 else self.termination_frame / self.fps
+
+    def _end_clause(self) -> str:
+        if self.termination_frame >= 0:
+            return f"terminated at {self.termination_frame / self.fps:.2f} s"
+        return f"the rollout ended at {self.frame_count / self.fps:.2f} s"
+
+    def no_cycle_reason(self) -> str | None:
+        """Why there is no complete gait cycle (one sentence, starting "no complete gait cycle: "), or None.
+
+        In order: a termination before the settling period ended; a rollout no longer than the settling
+        period; no / only one left heel strike in the analysed frames (with what the left foot did);
+        left heel strike pairs whose durations are all outside :attr:`cycle_seconds`.
+        """
+        if self.cycle_count:
+            return None
+        prefix = "no complete gait cycle: "
+        skip = self.skip_seconds
+        skip_frames = int(round(skip * self.fps))
+        k = self.termination_frame
+        if 0 <= k < skip_frames:
+            return f"{prefix}terminated at {k / self.fps:.2f} s, before the {skip:g} s settling period ended"
+        if skip_frames >= self.frame_count:
+            return (
+                f"{prefix}the rollout ({self.frame_count / self.fps:.2f} s) is not longer than the "
+                f"{skip:g} s settling period"
+            )
+        after = f"after the {skip:g} s settling period" if skip > 0 else "in the rollout"
+        strikes = np.asarray(self.heel_strikes.get("left", []))
+        if strikes.size == 0:
+            end = k + 1 if k >= 0 else self.frame_count
+            left = np.asarray(self.contact.get("left", np.zeros(0, bool)))[skip_frames:end]
+            foot = ""
+            if left.size and left.all():
+                foot = "; the left foot stayed on the ground"
+            elif left.size and not left.any():
+                foot = "; the left foot never touched the ground"
+            return f"{prefix}no left heel strike {after} ({self._end_clause()}){foot}"
+        if strikes.size == 1:
+            return (
+                f"{prefix}only one left heel strike {after} (at {strikes[0] / self.fps:.2f} s; "
+                f"{self._end_clause()})"
+            )
+        lo, hi = self.cycle_seconds
+        durations = ", ".join(f"{d:.2f}" for d in self.rejected_cycle_seconds[:6])
+        return (
+            f"{prefix}{strikes.size} left heel strikes {after}, but no pair {lo:g}–{hi:g} s apart "
+            f"(durations {durations} s)"
+        )
 
     def mean(self, name: str) -> float:
         """Mean of a summary parameter (NaN when absent)."""
@@ -342,10 +407,13 @@ def analyze_gait(
     per = {k: [] for k in ("stance_fraction", "stride_time", "stride_length", "step_width", "step_length")}
     per["speed"] = []
     cycles = []
+    rejected = []
     for side in SIDES:
         hs = strikes[side]
         for start, end in zip(hs[:-1], hs[1:]):
             if not cycle_ok(start, end):
+                if side == "left" and valid[start : end + 1].all():
+                    rejected.append(float((end - start) / fps))
                 continue
             if side == "left":
                 cycles.append((int(start), int(end)))
@@ -419,6 +487,11 @@ def analyze_gait(
         com_curves=com_curves,
         per_cycle=per,
         summary=summary,
+        frame_count=int(t_count),
+        termination_frame=int(termination_frames(rollout.done, t_count, n_count)[character]),
+        skip_seconds=float(skip_seconds),
+        cycle_seconds=(float(min_cycle_seconds), float(max_cycle_seconds)),
+        rejected_cycle_seconds=rejected,
     )
 
 

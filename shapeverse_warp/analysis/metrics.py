@@ -12,6 +12,7 @@ import numpy as np
 from shapeverse_warp.analysis._common import GRAVITY, AnalysisError, alive_mask, check_array
 from shapeverse_warp.analysis.gait import whole_body_com
 from shapeverse_warp.body.skeleton import END_EFFECTORS, body_index
+from shapeverse_warp.io.rollout import termination_frames
 
 END_EFFECTOR_INDEX = np.array([body_index(name) for name in END_EFFECTORS], dtype=np.int64)
 
@@ -185,6 +186,9 @@ def tracking_metrics(rollout) -> list[dict]:
         "distance_m": distance_travelled(rollout),
         "cost_of_transport": cost_of_transport(rollout),
     }
-    alive = alive_mask(rollout.done, rollout.frame_count, rollout.character_count)
-    columns["duration_s"] = alive.sum(axis=0) / float(rollout.fps)
+    if rollout.done is not None:
+        check_array("done", rollout.done, (rollout.frame_count, rollout.character_count))
+    first = termination_frames(rollout.done, rollout.frame_count, rollout.character_count)
+    columns["termination_frame"] = np.where(first >= 0, first, np.nan)
+    columns["duration_s"] = np.where(first >= 0, first, rollout.frame_count) / float(rollout.fps)
     return [{k: float(v[n]) for k, v in columns.items()} for n in range(rollout.character_count)]

@@ -44,6 +44,21 @@ def _curve(ax, pct, curves, label, color, dashed=False, scale=1.0):
         ax.fill_between(pct, mean - sd, mean + sd, color=color, alpha=0.15, lw=0)
 
 
+MAX_REASON_LINES = 6
+"""At most this many per-body reasons are written into an otherwise empty gait-cycle figure."""
+
+
+def _short_reason(result) -> str:
+    reason = result.no_cycle_reason() if hasattr(result, "no_cycle_reason") else None
+    return (reason or "no complete gait cycle").removeprefix("no complete gait cycle: ")
+
+
+def _wrap(text: str, width: int = 70) -> str:
+    import textwrap
+
+    return "\n  ".join(textwrap.wrap(text, width)) or text
+
+
 def plot_gait_cycle(path, results: dict, reference=None, title: str | None = None) -> Path:
     """Write the Figure-2-style PNG.
 
@@ -72,10 +87,43 @@ def plot_gait_cycle(path, results: dict, reference=None, title: str | None = Non
                 fontsize=6.5,
                 color="0.3",
             )
+    missing = []  # (name, color, reason) of bodies without a complete cycle
     for i, (name, result) in enumerate(results.items()):
         color = colors[i % len(colors)]
+        if np.asarray(result.knee_curves).shape[0] == 0:
+            missing.append((name, color, _short_reason(result)))
+            continue
         _curve(ax_root, pct, result.root_curves, name, color, scale=100.0)
         _curve(ax_knee, pct, result.knee_curves, name, color)
+    for name, color, _ in missing:
+        # A legend entry without a curve: the body is listed, and says why it has none.
+        ax_knee.plot([], [], ls=":", color=color, lw=1.8, label=f"{name}: no complete cycle")
+    if results and len(missing) == len(results):
+        lines = [f"{name}: {reason}" for name, _, reason in missing[:MAX_REASON_LINES]]
+        if len(missing) > MAX_REASON_LINES:
+            lines.append(f"... and {len(missing) - MAX_REASON_LINES} more (see report.md)")
+        for ax in (ax_root, ax_knee):
+            ax.text(
+                0.5,
+                0.62,
+                f"no body has a complete gait cycle\n({len(missing)} bodies)",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                fontsize=11,
+                color="0.25",
+                bbox={"facecolor": "white", "edgecolor": "0.6", "alpha": 0.85},
+            )
+        ax_root.text(
+            0.5,
+            0.30,
+            "\n".join(_wrap(line) for line in lines),
+            transform=ax_root.transAxes,
+            ha="center",
+            va="center",
+            fontsize=6.5,
+            color="0.3",
+        )
     if reference is not None:
         _curve(ax_root, pct, reference.root_curves, "reference", "k", dashed=True, scale=100.0)
         _curve(ax_knee, pct, reference.knee_curves, "reference", "k", dashed=True)
@@ -91,7 +139,8 @@ def plot_gait_cycle(path, results: dict, reference=None, title: str | None = Non
         ax.grid(alpha=0.3)
     handles, labels = ax_knee.get_legend_handles_labels()
     if handles:
-        ax_knee.legend(fontsize=8, loc="upper left")
+        many = len(handles) > 8
+        ax_knee.legend(fontsize=6 if many else 8, loc="upper left", ncol=2 if many else 1)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -104,23 +153,36 @@ def plot_vs_bmi(path, rows: list[dict], reference: dict | None = None) -> Path:
     Args:
         path: output PNG path.
         rows: one dict per body with keys ``name``, ``bmi``, ``step_width_m``, ``step_width_sd``,
-            ``stance_fraction``, ``stance_fraction_sd`` (NaN values are skipped).
+            ``stance_fraction``, ``stance_fraction_sd``, optionally ``cycles`` (the number of complete
+            gait cycles, for the note on a body without a value).
         reference: optional dict with the same keys for the reference clip.
+
+    The x axis covers the BMI of every body (and the reference). A body with a BMI but no value is marked
+    with an x at the bottom of the axes (its name beside it); when no body has a value the axes say so.
 
     Returns:
         The path written.
     """
+    from matplotlib.lines import Line2D
+
     fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.0))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     panels = (
         ("step_width_m", "step_width_sd", "step width [cm]", 100.0),
         ("stance_fraction", "stance_fraction_sd", "stance fraction [% of cycle]", 100.0),
     )
+    every = rows + ([reference] if reference else [])
+    bmis = [float(r["bmi"]) for r in every if np.isfinite(r.get("bmi", np.nan))]
     for ax, (key, sd_key, label, scale) in zip(axes, panels):
+        missing, drawn = [], 0
         for i, row in enumerate(rows):
             y, sd = row.get(key, np.nan), row.get(sd_key, np.nan)
-            if not np.isfinite(y) or not np.isfinite(row.get("bmi", np.nan)):
+            if not np.isfinite(row.get("bmi", np.nan)):
                 continue
+            if not np.isfinite(y):
+                missing.append((row, colors[i % len(colors)]))
+                continue
+            drawn += 1
             err = sd * scale if np.isfinite(sd) else None
             ax.errorbar(
                 row["bmi"],
@@ -145,14 +207,48 @@ def plot_vs_bmi(path, rows: list[dict], reference: dict | None = None) -> Path:
             ax.axhline(y, color="k", ls=":", lw=1.0)
             if np.isfinite(reference.get("bmi", np.nan)):
                 ax.plot(reference["bmi"], y, "*", color="k", ms=13, label="reference")
+        along_axis = ax.get_xaxis_transform()  # x in data, y in axes fraction
+        for k, (row, color) in enumerate(missing):
+            ax.plot(row["bmi"], 0.04, "x", color=color, ms=8, mew=2, transform=along_axis, clip_on=False)
+            ax.annotate(
+                f"{row['name']} ({'no cycle' if row.get('cycles') == 0 else 'no value'})",
+                (row["bmi"], 0.04),
+                xycoords=along_axis,
+                textcoords="offset points",
+                xytext=(5, 3 + 8 * (k % 3)),
+                fontsize=6.5,
+                color="0.35",
+            )
+        if missing:
+            ax.add_line(Line2D([], [], ls="", marker="x", color="0.3", mew=2, label="no value (x at the axis)"))
+        if not drawn:
+            no_cycle = rows and all(r.get("cycles") == 0 for r in rows)
+            ax.text(
+                0.5,
+                0.7,
+                "no body has a complete gait cycle" if no_cycle else "no body has a value",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                fontsize=10,
+                color="0.25",
+            )
+            ax.set_yticks([])
         ax.set_xlabel("BMI [kg/m²]")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        ax.margins(x=0.15, y=0.25)
+        ax.margins(y=0.25)
+        if bmis:
+            lo, hi = min(bmis), max(bmis)
+            pad = max(1.0, 0.15 * (hi - lo))
+            ax.set_xlim(lo - pad, hi + pad)
     axes[0].set_title("Step width vs BMI")
     axes[1].set_title("Stance fraction vs BMI")
-    handles, _ = axes[0].get_legend_handles_labels()
-    if handles:
-        axes[0].legend(fontsize=8)
+    for k, ax in enumerate(axes):
+        handles, labels = ax.get_legend_handles_labels()
+        if k > 0:  # the bodies are named in the first panel; the others explain only their x marks
+            handles = [h for h, label in zip(handles, labels) if label.startswith("no value")]
+        if handles:
+            ax.legend(handles=handles, fontsize=8 if len(handles) <= 8 else 6, loc="best")
     fig.tight_layout()
     return _save(fig, path)

@@ -140,6 +140,8 @@ def _gait_row(gait: GaitResult) -> dict:
     return {
         "cycles": gait.cycle_count,
         "contact_source": gait.contact_source,
+        "no_cycle_reason": gait.no_cycle_reason(),
+        "notes": gait_notes(gait),
         **{f"{k}": s[k]["mean"] for k in s},
         **{f"{k}_sd": s[k]["sd"] for k in s},
     }
@@ -217,10 +219,16 @@ def literature_comparison(analyses: list[BodyAnalysis], base: str | None = None)
             low_sd=ls.get("sd"),
         )
         if not (np.isfinite(h_mean) and np.isfinite(l_mean)):
+            why = [
+                f"{a.name}: {gait_note(a.gait, param) or 'no value'}"
+                for a, m in ((high, h_mean), (low, l_mean))
+                if not np.isfinite(m)
+            ]
             item.update(
                 status=NOT_MEASURABLE,
                 difference=float("nan"),
-                text=f"{statement}: {NOT_MEASURABLE} ({desc_h}; {desc_l}; no complete gait cycle).",
+                reasons=why,
+                text=f"{statement}: {NOT_MEASURABLE} ({desc_h}; {desc_l}; {'; '.join(why)}).",
             )
             out.append(item)
             continue
@@ -280,6 +288,9 @@ def analyze_run(
     for name, rollout, index in _entries(rollouts):
         meta = _merge_meta(_default_meta(name, rollout, index), metadata.get(name))
         tracking = tracking_metrics(rollout)[index]
+        for key in ("success_rate", "start_phases"):
+            if meta.get(key) is not None:
+                tracking[key] = float(meta[key]) if key == "success_rate" else int(meta[key])
         gait = analyze_gait(rollout, index, skip_seconds=skip_seconds, **gait_options)
         analyses.append(BodyAnalysis(name, meta, tracking, gait))
     if reference_rollout is None:
@@ -376,6 +387,7 @@ def write_report(
 def _bmi_values(gait: GaitResult) -> dict:
     s = gait.summary
     return {
+        "cycles": gait.cycle_count,
         "step_width_m": s["step_width"]["mean"],
         "step_width_sd": s["step_width"]["sd"],
         "stance_fraction": s["stance_fraction"]["mean"],
@@ -405,6 +417,91 @@ def _gait_cells(gait: GaitResult) -> list[str]:
     return cells
 
 
+# Why a parameter has no value although the body has complete cycles.
+_MISSING_WITH_CYCLES = {
+    "stance_fraction": "no toe-off inside a stride",
+    "cadence": "no left/right step of {lo:g}–{hi:g} s in the analysed frames",
+    "step_time": "no left/right step of {lo:g}–{hi:g} s in the analysed frames",
+    "step_length": "no left heel strike followed by a right one (or the reverse) in the analysed frames",
+    "step_width": "no left heel strike followed by a right one (or the reverse) in the analysed frames",
+}
+
+
+def gait_note(gait: GaitResult, param: str) -> str | None:
+    """Why ``param`` has no value for this body (None when it has one)."""
+    if np.isfinite(gait.summary.get(param, {}).get("mean", float("nan"))):
+        return None
+    reason = gait.no_cycle_reason()
+    if reason:
+        return reason
+    lo, hi = gait.cycle_seconds
+    return _MISSING_WITH_CYCLES.get(param, "no value in the analysed cycles").format(lo=lo / 2, hi=hi / 2)
+
+
+def gait_notes(gait: GaitResult) -> list[str]:
+    """One line per reason a cell of the gait table is empty: the missing cycle, or each missing column."""
+    reason = gait.no_cycle_reason()
+    if reason:
+        return [reason]
+    notes = []
+    for label, key, _, _ in _GAIT_COLUMNS:
+        if key is not None:
+            note = gait_note(gait, key)
+            if note:
+                notes.append(f"{label.split(' [')[0]}: {note}")
+    return notes
+
+
+def _duration_cell(a: BodyAnalysis) -> str:
+    t = a.tracking
+    frame = t.get("termination_frame", float("nan"))
+    if np.isfinite(frame):
+        return f"{t['duration_s']:.2f} (terminated at frame {int(frame)})"
+    return f"{t['duration_s']:.2f} (full)"
+
+
+def _success_cell(a: BodyAnalysis) -> str:
+    t = a.tracking
+    if "success_rate" in t:
+        phases = t.get("start_phases")
+        return f"{t['success_rate']:.2f}" + (f" ({round(t['success_rate'] * phases)}/{phases})" if phases else "")
+    return _fmt(t["success"], 0)
+
+
+def _success_text(analyses: list[BodyAnalysis]) -> str:
+    with_rate = [a for a in analyses if "success_rate" in a.tracking]
+    if with_rate:
+        phases = sorted({a.tracking["start_phases"] for a in with_rate if a.tracking.get("start_phases")})
+        over = (
+            f"over {phases[0]} start phases of the clip"
+            if len(phases) == 1
+            else f"over {phases[0]}–{phases[-1]} start phases of the clip"
+            if phases
+            else "over several start phases of the clip"
+        )
+        text = (
+            f"**success** is the fraction of rollouts, {over}, that the body walked without terminating "
+            "(in parentheses: successful / started)"
+        )
+        if len(with_rate) < len(analyses):
+            text += "; for the bodies without it, 1 = this rollout ran its full length, 0 = it terminated"
+        return text + "."
+    return (
+        "**success** is 1 when this rollout ran its full length without a termination (fall, contact or "
+        "tracking failure), else 0."
+    )
+
+
+def _termination_text(analyses: list[BodyAnalysis]) -> str:
+    stopped = [a for a in analyses if np.isfinite(a.tracking.get("termination_frame", float("nan")))]
+    longest = max(a.gait.frame_count / a.gait.fps for a in analyses)
+    if not stopped:
+        return f"No body terminated during the {longest:.2f} s rollout."
+    items = ", ".join(f"{a.name} at {a.tracking['duration_s']:.2f} s" for a in stopped)
+    head = f"{len(stopped)} of {len(analyses)} bodies terminated before the end of the {longest:.2f} s rollout"
+    return f"{head}: {items}. Their metrics cover only the frames up to the termination."
+
+
 def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> str:
     lines = [f"# {title}", ""]
     lines += [
@@ -413,18 +510,23 @@ def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> 
         "Values are mean ± sd across cycles (steps for step length/width). Definitions: "
         "`docs/REPORT_FORMAT.md`.",
         "",
+        _termination_text(analyses),
+        "",
         "## Bodies and tracking",
         "",
-        "| body | preset | height [m] | mass [kg] | BMI [kg/m²] | θ | success | MPJPE [mm] "
+        "**rollout [s]**: time simulated until the body terminated (frame / fps), or the full length. "
+        + _success_text(analyses),
+        "",
+        "| body | preset | height [m] | mass [kg] | BMI [kg/m²] | θ | rollout [s] | success | MPJPE [mm] "
         "| root-rel. MPJPE [mm] "
         "| end-eff. err [mm] | COM err [mm] | mean Σ‖τ‖² [N²m²] | mean power [W] | energy [J] | CoT |",
-        "|" + "---|" * 15,
+        "|" + "---|" * 16,
     ]
     for a in analyses:
         m, t = a.meta, a.tracking
         lines.append(
             f"| {a.name} | {m.get('preset', '')} | {_fmt(m['height_m'], 3)} | {_fmt(m['mass_kg'], 1)} | "
-            f"{_fmt(m['bmi'], 1)} | {_fmt(m['theta'], 2)} | {_fmt(t['success'], 2)} | "
+            f"{_fmt(m['bmi'], 1)} | {_fmt(m['theta'], 2)} | {_duration_cell(a)} | {_success_cell(a)} | "
             f"{_fmt(t['mpjpe_mm'], 1)} | "
             f"{_fmt(t['mpjpe_root_relative_mm'], 1)} | {_fmt(t['end_effector_error_mm'], 1)} | "
             f"{_fmt(t['com_error_mm'], 1)} | {_fmt(t['mean_torque_sq_n2m2'], 0)} | "
@@ -432,12 +534,26 @@ def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> 
             f"{_fmt(t['energy_j'], 1)} | {_fmt(t['cost_of_transport'], 3)} |"
         )
     lines += ["", "## Gait parameters", ""]
-    lines.append("| body | BMI | " + " | ".join(c[0] for c in _GAIT_COLUMNS) + " |")
-    lines.append("|" + "---|" * (len(_GAIT_COLUMNS) + 2))
+    without = [a for a in analyses if not a.gait.cycle_count]
+    if without:
+        lines += [
+            f"{len(without)} of {len(analyses)} bodies have no complete gait cycle"
+            + (" (none has one)" if len(without) == len(analyses) else "")
+            + "; the last column says why a row is empty.",
+            "",
+        ]
+    lines.append("| body | BMI | " + " | ".join(c[0] for c in _GAIT_COLUMNS) + " | note |")
+    lines.append("|" + "---|" * (len(_GAIT_COLUMNS) + 3))
     for a in analyses:
-        lines.append(f"| {a.name} | {_fmt(a.meta['bmi'], 1)} | " + " | ".join(_gait_cells(a.gait)) + " |")
+        note = "; ".join(gait_notes(a.gait))
+        lines.append(
+            f"| {a.name} | {_fmt(a.meta['bmi'], 1)} | " + " | ".join(_gait_cells(a.gait)) + f" | {note} |"
+        )
     if ref_gait is not None:
-        lines.append(f"| reference | {_fmt(ref_meta['bmi'], 1)} | " + " | ".join(_gait_cells(ref_gait)) + " |")
+        note = "; ".join(gait_notes(ref_gait))
+        lines.append(
+            f"| reference | {_fmt(ref_meta['bmi'], 1)} | " + " | ".join(_gait_cells(ref_gait)) + f" | {note} |"
+        )
     sources = sorted({a.gait.contact_source for a in analyses})
     lines += [
         "",

@@ -9,36 +9,107 @@ from __future__ import annotations
 import json
 
 
+def _plain(value):
+    """JSON-ready copy of a value read from a stage (NumPy arrays, Vt arrays, nested dicts)."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (str, bool, int, float)) or value is None:
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    try:
+        return [_plain(v) for v in value]
+    except TypeError:
+        return str(value)
+
+
+def _character_brief(c: dict, fps: float) -> dict:
+    meta = {k: v for k, v in c["metadata"].items() if k != "done"}
+    stop = int(c.get("termination_frame", -1))
+    return {
+        "name": c["name"],
+        "display_name": meta.get("name", c["name"]),
+        "height_m": meta.get("height_m"),
+        "mass_kg": meta.get("mass_kg"),
+        "bmi": meta.get("bmi"),
+        "theta": meta.get("theta"),
+        "frames": int(c.get("frame_count", 0)),
+        "done_recorded": "done" in c,
+        "termination_frame": stop if stop >= 0 else None,
+        "terminated_at_s": stop / fps if stop >= 0 else None,
+        "metadata": _plain(meta),
+        "reward_terms": sorted(c["reward_terms"]),
+        "capsules": len(c["capsules"]),
+    }
+
+
+# Layer data items shown in the first line of the text summary (the others get a line each).
+_LAYER_SHOWN = ("generator", "clip", "fps", "character_count", "frame_count", "character_names",
+                "character_spacing_m")  # fmt: skip
+
+
+def _num(value, digits: int) -> str:
+    return "–" if value is None else f"{float(value):.{digits}f}"
+
+
+def summary_text(brief: dict) -> str:
+    """The human-readable summary printed by ``shapeverse usd summary``: one line per character."""
+    fps = brief["fps"]
+    t0, t1 = brief["time_codes"]
+    chars = brief["characters"]
+    data = brief["layer_data"]
+    lines = [
+        f"{brief['path']}: {len(chars)} characters, {int(t1 - t0) + 1} frames at {fps:g} Hz "
+        f"({t0 / fps:.2f}–{t1 / fps:.2f} s), clip {data.get('clip', '?')}, {brief['prim_count']} prims, "
+        f"{brief['up_axis']}-up, {brief['meters_per_unit']:g} m/unit"
+    ]
+    if data.get("generator"):
+        lines.append(f"generator: {data['generator']}")
+    for key, value in data.items():
+        if key not in _LAYER_SHOWN:
+            lines.append(f"{key}: {json.dumps(value)}")
+    width = max([len("character")] + [len(str(c["display_name"])) for c in chars])
+    lines.append(f"{'character':<{width}}  height [m]  mass [kg]   BMI     θ  frames  terminated")
+    for c in chars:
+        if c["termination_frame"] is not None:
+            stop = f"at {c['terminated_at_s']:.2f} s (frame {c['termination_frame']})"
+        else:
+            stop = "no" if c["done_recorded"] else "not recorded"
+        lines.append(
+            f"{str(c['display_name']):<{width}}  {_num(c['height_m'], 3):>10}  {_num(c['mass_kg'], 1):>9}  "
+            f"{_num(c['bmi'], 1):>4}  {_num(c['theta'], 2):>4}  {c['frames']:>6}  {stop}"
+        )
+    terms = sorted({t for c in chars for t in c["reward_terms"]})
+    lines.append(f"reward terms: {', '.join(terms) if terms else 'none'}")
+    lines.append(f"reference ghosts: {len(brief['ghosts'])}")
+    return "\n".join(lines)
+
+
 def _summary(args) -> int:
     from shapeverse_warp.io.atomic import atomic_output
     from shapeverse_warp.io.usd import read_stage_summary
 
     summary = read_stage_summary(args.path)
+    fps = summary["time_codes_per_second"]
     brief = {
         "path": str(args.path),
         "prim_count": summary["prim_count"],
         "up_axis": summary["up_axis"],
         "meters_per_unit": summary["meters_per_unit"],
-        "fps": summary["time_codes_per_second"],
+        "fps": fps,
         "time_codes": [summary["start_time_code"], summary["end_time_code"]],
-        "layer_data": {k: v if isinstance(v, (str, int, float, bool)) else list(v)
-                       for k, v in summary["layer_data"].items()},  # fmt: skip
-        "characters": [
-            {
-                "name": c["name"],
-                "metadata": c["metadata"],
-                "reward_terms": sorted(c["reward_terms"]),
-                "capsules": len(c["capsules"]),
-            }
-            for c in summary["characters"]
-        ],
+        "layer_data": _plain(summary["layer_data"]),
+        "characters": [_character_brief(c, fps) for c in summary["characters"]],
         "ghosts": [g["name"] for g in summary["ghosts"]],
     }
-    text = json.dumps(brief, indent=2, default=float)
     if args.json:
         with atomic_output(args.json) as tmp:
-            tmp.write_text(text + "\n")
-    print(text)
+            tmp.write_text(json.dumps(brief, indent=2) + "\n")
+    print(summary_text(brief))
     return 0
 
 
@@ -56,9 +127,11 @@ def register(subparsers) -> None:
     """Add the ``usd`` command and its ``summary`` and ``preview`` subcommands."""
     usd = subparsers.add_parser("usd", help="inspect a USD stage written by the exporter, draw its preview")
     sub = usd.add_subparsers(dest="usd_command", metavar="SUBCOMMAND", required=True)
-    summary = sub.add_parser("summary", help="prim count, time range, metadata per character")
+    summary = sub.add_parser(
+        "summary", help="frames, time range, and per character: height, mass, BMI, θ, frames, termination"
+    )
     summary.add_argument("path")
-    summary.add_argument("--json", help="also write the summary to this JSON file")
+    summary.add_argument("--json", help="also write the summary (with every metadata item) to this JSON file")
     summary.set_defaults(func=_summary)
     preview = sub.add_parser("preview", help="filmstrip PNG drawn from the stage's own transforms")
     preview.add_argument("path")

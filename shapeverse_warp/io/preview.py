@@ -6,6 +6,11 @@ projected segment swept by a disc of the capsule's radius), drawn to scale in me
 Characters stand side by side along x (``layout="side_by_side"``, a constant shift per character, as in
 the USD stage's +Y offset but along the picture's horizontal) or on top of each other
 (``layout="overlay"``); a legend names them in the colours of the USD stage.
+
+A character that terminated (``Rollout.done``, or the stage's ``shapeverse:done`` samples) at frame k is
+drawn in every panel after frame k frozen in its pose at frame k, greyed out and labelled
+"terminated at k/fps s" (after a termination the environment may have reset it, so the recorded pose
+would look like a fresh start); the legend gives the same time.
 """
 
 from __future__ import annotations
@@ -20,6 +25,9 @@ from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.io.usd import CapsuleSegments, capsule_segments, read_usd_capsules
 
 _ARC_POINTS = 10
+TERMINATED_COLOR = (0.62, 0.62, 0.62)
+"""Face colour of a character in the panels after its termination."""
+TERMINATED_LABEL_COLOR = (0.75, 0.1, 0.1)
 
 
 def stadium_polygon(a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
@@ -95,8 +103,15 @@ def write_preview_png(
             segments = read_usd_capsules(source, picked)
     if names is not None:
         segments.names = list(names)
-    ends = segments.endpoints[..., [0, 2]]  # (F, N, B, 2, 2): x, z
-    depth = segments.endpoints[..., 1].mean(axis=-1)  # (F, N, B): y, larger = farther from the camera
+    endpoints = np.array(segments.endpoints, dtype=np.float64)
+    stop = segments.termination_frames
+    stop = np.full(endpoints.shape[1], -1, np.int64) if stop is None else np.asarray(stop, np.int64)
+    # after[f, n]: panel f shows a frame after character n's termination.
+    after = (stop[None, :] >= 0) & (np.asarray(segments.frames)[:, None] > stop[None, :])
+    if segments.final_endpoints is not None:
+        endpoints = np.where(after[:, :, None, None, None], segments.final_endpoints[None], endpoints)
+    ends = endpoints[..., [0, 2]]  # (F, N, B, 2, 2): x, z
+    depth = endpoints[..., 1].mean(axis=-1)  # (F, N, B): y, larger = farther from the camera
     radius = segments.radius
     frame_total, character_count = ends.shape[:2]
     if not np.all(np.isfinite(ends)):
@@ -111,7 +126,7 @@ def write_preview_png(
     shift = np.zeros(character_count)
     if layout == "side_by_side":
         shift = np.arange(character_count) * (width + gap_m) - root_x.mean(axis=0)
-    z_top = float(np.max(ends[..., 1]) + radius.max()) + 0.1
+    z_top = float(np.max(ends[..., 1]) + radius.max()) + (0.35 if after.any() else 0.1)  # room for labels
     z_bottom = min(-0.05, float(np.min(ends[..., 1]) - radius.max()) - 0.05)
 
     panel_x = []
@@ -139,6 +154,8 @@ def write_preview_png(
         if ghost and segments.ghost_endpoints is not None:
             g = segments.ghost_endpoints[f][..., [0, 2]]
             for n in range(character_count):
+                if after[f, n]:
+                    continue  # no ghost for a character that is no longer tracking
                 for b in range(g.shape[1]):
                     a_pt = g[n, b, 0] + (shift[n], 0.0)
                     b_pt = g[n, b, 1] + (shift[n], 0.0)
@@ -154,7 +171,7 @@ def write_preview_png(
                         )
                     )
         for n, b in order:
-            color = np.array(segments.colors[n])
+            color = np.array(TERMINATED_COLOR if after[f, n] else segments.colors[n])
             # Farther bodies (larger y, the character's left when facing +X) a little darker.
             shade = 0.75 if depth[f, n, b] > depth[f, n, 0] + 1e-3 else 1.0
             a_pt = ends[f, n, b, 0] + (shift[n], 0.0)
@@ -166,8 +183,22 @@ def write_preview_png(
                     facecolor=color * shade,
                     edgecolor=color * 0.5,
                     linewidth=0.6,
-                    alpha=0.95,
+                    alpha=0.5 if after[f, n] else 0.95,
+                    linestyle=":" if after[f, n] else "-",
                 )
+            )
+        for n in np.flatnonzero(after[f]):
+            xs = ends[f, n, :, :, 0] + shift[n]
+            top = float(np.max(ends[f, n, :, :, 1] + radius[n][:, None]))
+            ax.text(
+                0.5 * (float(xs.min()) + float(xs.max())),
+                top + 0.04,
+                f"terminated at\n{stop[n] / segments.fps:.2f} s",
+                ha="center",
+                va="bottom",
+                fontsize=6,
+                color=TERMINATED_LABEL_COLOR,
+                fontweight="bold",
             )
         ax.axhline(0.0, color="0.35", linewidth=1.2)
         ax.axhspan(z_bottom, 0.0, color="0.85", zorder=0)
@@ -182,11 +213,20 @@ def write_preview_png(
             ax.set_ylabel("z [m]", fontsize=7)
     labels = [str(name) for name in segments.names]
     labels = [f"{name} ({n})" if labels.count(name) > 1 else name for n, name in enumerate(labels)]
+    labels = [
+        f"{label} (terminated at {stop[n] / segments.fps:.2f} s)" if stop[n] >= 0 else label
+        for n, label in enumerate(labels)
+    ]
     handles = [Patch(facecolor=segments.colors[n], label=labels[n]) for n in range(character_count)]
     fig.legend(
         handles=handles, loc="outside lower center", ncol=min(character_count, 6), fontsize=7, frameon=False
     )
-    fig.suptitle(title or f"side view, {character_count} characters, {segments.fps:g} Hz", fontsize=9)
+    default_title = f"side view, {character_count} characters, {segments.fps:g} Hz"
+    if np.any(stop >= 0):
+        default_title += (
+            f"; {int(np.sum(stop >= 0))} terminated (grey: frozen at the termination frame)"
+        )
+    fig.suptitle(title or default_title, fontsize=9)
     with atomic_output(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     return Path(path).expanduser()

@@ -147,6 +147,10 @@ class CapsuleSegments:
             offset) [m], shape (F, N, B, 2, 3).
         ghost_endpoints: the same for the reference ghosts, or None.
         colors: RGB per character, length N.
+        termination_frames: first frame each character is flagged as terminated (``Rollout.done``, or
+            the stage's ``shapeverse:done`` samples), -1 for none, shape (N,); None when not known.
+        final_endpoints: the endpoints at each character's termination frame, shape (N, B, 2, 3) (rows
+            of characters that never terminate are unused), or None.
     """
 
     names: list[str]
@@ -156,6 +160,8 @@ class CapsuleSegments:
     endpoints: np.ndarray
     ghost_endpoints: np.ndarray | None
     colors: list[tuple[float, float, float]]
+    termination_frames: np.ndarray | None = None
+    final_endpoints: np.ndarray | None = None
 
 
 def _segments(bodies, pos, quat) -> np.ndarray:
@@ -178,6 +184,12 @@ def capsule_segments(rollout: Rollout, frames=None, names=None) -> CapsuleSegmen
     if rollout.reference_pos is not None and rollout.reference_quat is not None:
         ghost = _segments(bodies, rollout.reference_pos[frames], rollout.reference_quat[frames])
     names = list(names) if names is not None else list(bodies.names)
+    stop = rollout.termination_frames()
+    final = None
+    if np.any(stop >= 0):
+        k = np.maximum(stop, 0)
+        n = np.arange(rollout.character_count)
+        final = _segments(bodies, rollout.body_pos[k, n][None], rollout.body_quat[k, n][None])[0]
     return CapsuleSegments(
         names=names,
         fps=float(rollout.fps),
@@ -186,6 +198,8 @@ def capsule_segments(rollout: Rollout, frames=None, names=None) -> CapsuleSegmen
         endpoints=_segments(bodies, rollout.body_pos[frames], rollout.body_quat[frames]),
         ghost_endpoints=ghost,
         colors=[CHARACTER_COLORS[i % len(CHARACTER_COLORS)] for i in range(len(names))],
+        termination_frames=stop,
+        final_endpoints=final,
     )
 
 
@@ -571,7 +585,10 @@ def read_stage_summary(path, frames=()) -> dict:
         ``time_codes_per_second``, ``frames_per_second``, ``start_time_code``, ``end_time_code``,
         ``layer_data`` (the "shapeverse" customLayerData) and ``characters`` / ``ghosts``: lists of dicts
         with ``name``, ``path``, ``display_offset`` (3,), ``metadata`` (attribute name without namespace ->
-        value), ``reward_terms`` (term -> array (T,)), ``capsules`` (list of dicts: ``name``, ``radius``,
+        value; ``done`` as an array (T,) of 0/1), ``reward_terms`` (term -> array (T,)), ``frame_count``
+        (transform samples of the first capsule), ``done`` (bool array (T,)) and ``termination_frame``
+        (first time code flagged done, -1 for none) when the stage has ``shapeverse:done``,
+        ``capsules`` (list of dicts: ``name``, ``radius``,
         ``height``, ``axis``, ``opacity``) and ``transforms``: frame -> array (B, 4, 4), the capsule
         frames in the simulated world (display offset removed), acting on column vectors.
     """
@@ -604,12 +621,18 @@ def read_stage_summary(path, frames=()) -> dict:
                 if not name.startswith(f"{NAMESPACE}:"):
                     continue
                 short = name[len(NAMESPACE) + 1 :]
-                if short.startswith("reward:") or short == "done":
+                if short.startswith("reward:"):
                     samples = attr.GetTimeSamples()
-                    values = np.array([attr.Get(t) for t in samples], dtype=np.float64)
-                    entry["reward_terms" if short != "done" else "metadata"][
-                        short.removeprefix("reward:")
-                    ] = values
+                    entry["reward_terms"][short.removeprefix("reward:")] = np.array(
+                        [attr.Get(t) for t in samples], dtype=np.float64
+                    )
+                elif short == "done":
+                    samples = attr.GetTimeSamples()
+                    done = np.array([bool(attr.Get(t)) for t in samples], dtype=bool)
+                    entry["metadata"]["done"] = done.astype(np.float64)
+                    entry["done"] = done
+                    hit = np.flatnonzero(done)
+                    entry["termination_frame"] = int(samples[hit[0]]) if hit.size else -1
                 else:
                     entry["metadata"][short] = _value(attr.Get())
             offset = UsdGeom.Xformable(char).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
@@ -633,6 +656,7 @@ def read_stage_summary(path, frames=()) -> dict:
                 )
                 prims.append(child)
             entry["capsules"] = capsules
+            entry["frame_count"] = capsules[0]["sample_count"] if capsules else 0
             entry["transforms"] = {}
             for frame, cache in caches.items():
                 char_inv = cache.GetLocalToWorldTransform(char).GetInverse()
@@ -658,28 +682,38 @@ def read_usd_capsules(path, frames) -> CapsuleSegments:
     the exported file itself.
     """
     frames = np.asarray(frames, dtype=np.int64)
-    summary = read_stage_summary(path, frames=[int(f) for f in frames])
+    summary = read_stage_summary(path)
+    stop = None
+    if any("termination_frame" in c for c in summary["characters"]):
+        stop = np.array([c.get("termination_frame", -1) for c in summary["characters"]], dtype=np.int64)
+    extra = sorted({int(k) for k in (stop if stop is not None else []) if k >= 0})
+    summary = read_stage_summary(path, frames=sorted({int(f) for f in frames} | set(extra)))
     chars = summary["characters"]
     if not chars:
         raise ExportError(f"{path}: no characters under /World/Characters")
 
-    def ends(entries):
-        out = np.zeros((len(frames), len(entries), len(entries[0]["capsules"]), 2, 3))
+    def ends(entries, at):
+        out = np.zeros((len(at), len(entries), len(entries[0]["capsules"]), 2, 3))
         for n, entry in enumerate(entries):
             for b, cap in enumerate(entry["capsules"]):
                 local = np.outer((-0.5, 0.5), _axis_vector(cap["axis"]) * cap["height"])
-                for f, frame in enumerate(frames):
-                    m = entry["transforms"][int(frame)][b]
+                for f, frame in enumerate(at):
+                    m = entry["transforms"][int(frame[n]) if np.ndim(frame) else int(frame)][b]
                     out[f, n, b] = local @ m[:3, :3].T + m[:3, 3]
         return out
 
     ghosts = summary["ghosts"]
+    final = None
+    if stop is not None and np.any(stop >= 0):
+        final = ends(chars, [np.where(stop >= 0, stop, frames[0])])[0]
     return CapsuleSegments(
         names=[str(c["metadata"].get("name", c["name"])) for c in chars],
         fps=summary["time_codes_per_second"],
         frames=frames,
         radius=np.array([[cap["radius"] for cap in c["capsules"]] for c in chars]),
-        endpoints=ends(chars),
-        ghost_endpoints=ends(ghosts) if len(ghosts) == len(chars) else None,
+        endpoints=ends(chars, frames),
+        ghost_endpoints=ends(ghosts, frames) if len(ghosts) == len(chars) else None,
         colors=[CHARACTER_COLORS[i % len(CHARACTER_COLORS)] for i in range(len(chars))],
+        termination_frames=stop,
+        final_endpoints=final,
     )
