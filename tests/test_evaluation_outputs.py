@@ -107,6 +107,7 @@ def test_report_states_duration_and_why_rows_are_empty(tmp_path):
     )
     assert "only one left heel strike after the 1 s settling period" in _row(text, "late")
     assert "2 of 3 bodies have no complete gait cycle" in text
+    assert "marked × at the bottom of the BMI axes: fallen, late." in text
     assert data["bodies"]["fallen"]["gait"]["no_cycle_reason"].startswith("no complete gait cycle: terminated")
     assert data["bodies"]["base"]["gait"]["no_cycle_reason"] is None
 

@@ -3,7 +3,9 @@
 * :func:`plot_gait_cycle`: normalized root COM displacement (left) and left-knee flexion (right) over one
   gait cycle, mean curve per body with a ±sd band, the reference dashed, the normal-walking knee band shaded.
 * :func:`plot_vs_bmi`: step width and stance fraction against BMI, one point per body (±sd), the reference
-  marked with a star and a dotted line.
+  marked with a star and a dotted line; bodies without a value are an x at the bottom of the axes.
+
+Neither figure draws an empty axis as if it were fine: bodies without a complete gait cycle are named.
 """
 
 from __future__ import annotations
@@ -67,6 +69,10 @@ def plot_gait_cycle(path, results: dict, reference=None, title: str | None = Non
         results: body name -> :class:`~shapeverse_warp.analysis.gait.GaitResult`.
         reference: optional GaitResult of the reference clip (plotted black, dashed).
         title: optional figure title.
+
+    A body without a complete cycle gets a dotted legend entry "name: no complete cycle" and no curve; when
+    no body has one, both axes say so and the left one lists each body's reason
+    (:meth:`~shapeverse_warp.analysis.gait.GaitResult.no_cycle_reason`).
 
     Returns:
         The path written.

@@ -573,6 +573,14 @@ def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> 
         "",
         f"![Step width and stance fraction vs BMI]({BMI_FIGURE})",
         "",
+    ]
+    if without:
+        lines += [
+            "Bodies without a complete gait cycle have no curve in Figure 2 (legend: \"no complete cycle\") and "
+            "are marked × at the bottom of the BMI axes: " + ", ".join(a.name for a in without) + ".",
+            "",
+        ]
+    lines += [
         "## Literature directions (Browning & Kram 2007; MacLean et al. 2016)",
         "",
     ]
