@@ -165,10 +165,11 @@ def facing_direction(joint_rot, root_pos, leg_length) -> np.ndarray:
 
 
 def path_length(root_pos: np.ndarray, fps: float) -> float:
-    """Length [m] of the root's ground-plane path, smoothed over min(1 s, half the clip) so that the
-    pelvis's side-to-side sway does not count."""
+    """Length [m] of the root's ground-plane path, smoothed over min(0.2 s, half the clip) so that capture
+    jitter does not count (1 mm of noise a frame at 120 Hz would add 0.12 m/s; the pelvis's side-to-side
+    sway adds under 1 %)."""
     xy = root_pos[:, :2]
-    window = int(min(fps * 1.0, len(xy) / 2))
+    window = int(min(fps * 0.2, len(xy) / 2))
     if window >= 2:
         kernel = np.ones(window) / window
         xy = np.stack([np.convolve(xy[:, k], kernel, mode="valid") for k in range(2)], -1)
