@@ -24,6 +24,8 @@ reference root        1 + 6 + 3               next-frame ref root height, ref ro
                                               position minus current, heading frame
 reference joints      6 (B-1)                 q_ref · q⁻¹ per joint, tangent-normal
 reference bodies      3 (B-1)                 ref minus current body positions, heading frame [m]
+θ (optional)          1                       the env's θ, appended in the θ-conditioned mode
+                                              (``theta_observation_kernel``)
 ====================  ======================  ==================================================
 
 The tangent-normal encoding (rotated x and z axes) is continuous, unlike Euler angles or quaternions.
@@ -341,6 +343,48 @@ def reset_phase_kernel(
         t = wp.randf(state) * clip_duration
     ref_time_out[env] = t
     episode_length_out[env] = 0
+
+
+THETA_STREAM = wp.constant(7919)
+"""Offset of the θ draws' seed from the phase draws' (independent random streams)."""
+
+
+@wp.kernel
+def reset_theta_kernel(
+    # Model:
+    seed: int,
+    sample_probability: float,
+    shape_theta: wp.array(dtype=float),
+    # State in:
+    done: wp.array(dtype=int),
+    step_counter: wp.array(dtype=int),
+    # Out:
+    theta_out: wp.array(dtype=float),
+):
+    """θ of the new episode of every done env: with probability ``sample_probability`` a uniform draw in
+    [0, 1), else the body's shape θ (the θ-conditioned mode; probability 0 keeps the shape θ)."""
+    env = wp.tid()
+    if done[env] == 0:
+        return
+    theta = shape_theta[env]
+    if sample_probability > 0.0:
+        state = wp.rand_init(seed + THETA_STREAM, env + step_counter[0] * done.shape[0])
+        if wp.randf(state) < sample_probability:
+            theta = wp.randf(state)
+    theta_out[env] = theta
+
+
+@wp.kernel
+def theta_observation_kernel(
+    # State in:
+    theta: wp.array(dtype=float),
+    column: int,
+    # Out:
+    obs_out: wp.array2d(dtype=float),
+):
+    """Writes each env's θ into observation column ``column`` (the last one in the θ-conditioned mode)."""
+    env = wp.tid()
+    obs_out[env, column] = theta[env]
 
 
 @wp.kernel

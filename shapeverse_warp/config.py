@@ -32,10 +32,17 @@ from shapeverse_warp.sim.world import ControlConfig, SimConfig
 @dataclass
 class BodySchema:
     """Which bodies the envs get. ``bodies``: preset names or dicts with keys among preset, betas, height,
-    mass, bmi, gender, name; env i gets ``bodies[i % len(bodies)]``. ``base``: the base body B (θ = 0)."""
+    mass, bmi, gender, name; env i gets ``bodies[i % len(bodies)]``. ``base``: the base body B (θ = 0).
+    ``random_count``: that many bodies drawn uniformly from the shape space (β0, β1 in ±``random_beta_max``,
+    male and female alternating, seeded by ``random_seed``) join ``bodies``; the listed bodies are repeated
+    so they keep ``preset_fraction`` of the envs (see :func:`shapeverse_warp.body.select.population_specs`)."""
 
     bodies: list[Any] = field(default_factory=lambda: ["base"])
     base: Any = "base"
+    random_count: int = 0
+    random_beta_max: float = 3.0
+    random_seed: int = 0
+    preset_fraction: float = 0.25
 
 
 @dataclass
@@ -126,7 +133,12 @@ class ExportSchema:
     """Outputs of evaluation: USD stage, preview PNG, biomechanics report. ``start_phases``: besides clip
     time 0, each body is also rolled out from this many seeded random phases of the clip
     (``phase_seed``); success is the fraction of all those rollouts that never terminate (the USD stage,
-    preview and report show the rollout from clip time 0)."""
+    preview and report show the rollout from clip time 0). ``theta``: null (each body's shape θ) or
+    one value in [0, 1] for every body. ``theta_sweep``: θ values at which every body is also rolled out
+    (the θ study: ``theta_sweep.json``, ``theta_sweep.png`` and a report section). ``random_bodies``:
+    that many random bodies of the shape space (``random_seed``; a seed other than training's
+    ``body.random_seed`` gives bodies the policy never saw) are evaluated besides ``body.bodies``
+    (``body.random_count`` is for training only)."""
 
     usd: bool = True
     usd_path: str = "rollout.usdc"
@@ -138,6 +150,10 @@ class ExportSchema:
     ghost: bool = True
     start_phases: int = 2
     phase_seed: int = 0
+    theta: Optional[float] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
+    theta_sweep: list[float] = field(default_factory=list)
+    random_bodies: int = 0
+    random_seed: int = 1
 
 
 @dataclass

@@ -181,6 +181,28 @@ def phase_table(rollout: Rollout, body_count: int, phases: np.ndarray, clip_dura
     return table
 
 
+def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictConfig, report) -> dict:
+    """Every body at each θ of ``sweep``: ``theta_sweep.json``/``.png`` and a section appended to the
+    report (when there is one)."""
+    from shapeverse_warp.analysis.report import analyze_run, literature_comparison
+    from shapeverse_warp.analysis.theta_study import sweep_rows, write_theta_study
+
+    rows, comparisons = [], {}
+    for theta in sweep:
+        rollout, table = evaluate_at(theta)
+        analyses, _, _ = analyze_run(rollout, skip_seconds=cfg.export.settle_seconds)
+        rows += sweep_rows(theta, analyses, table)
+        comparisons[theta] = literature_comparison(analyses)
+        log.info("θ = %g: %s", theta, ", ".join(f"{name} success {row['success_rate']:.2f}"
+                                                 for name, row in table.items()))
+    paths, section = write_theta_study(out_dir, rows, comparisons, observes_theta=bool(env.cfg.observe_theta))
+    if report is not None:
+        from shapeverse_warp.analysis._common import atomic_write_text
+
+        atomic_write_text(Path(report), Path(report).read_text() + "\n" + section)
+    return {"theta_sweep": str(paths[0]), "theta_sweep_plot": str(paths[1])}
+
+
 def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview, report and
     ``evaluation.json`` into ``out_dir``. Returns the checkpoint, bodies, per-body table and outputs."""
@@ -191,7 +213,11 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     device = resolve_device(cfg.train.device)
     checkpoint = resolve_checkpoint(checkpoint)
     policy, _, meta = load_policy(checkpoint, device="cuda:0" if device.startswith("cuda") else "cpu")
-    specs = _unique_specs(list(OmegaConf.to_container(cfg.body.bodies, resolve=True)))
+    from shapeverse_warp.body.select import random_specs
+
+    specs = _unique_specs(list(OmegaConf.to_container(cfg.body.bodies, resolve=True))
+                          + random_specs(int(cfg.export.random_bodies), float(cfg.body.random_beta_max),
+                                         int(cfg.export.random_seed)))
     phases = start_phases(cfg.export.start_phases, cfg.export.phase_seed)
     env = build_env(cfg, device, body_specs=specs, num_envs=len(specs) * len(phases), random_start=False,
                     max_episode_length=10**9, use_graph=True)
@@ -202,9 +228,16 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
         )
     env.set_start_phases(np.repeat(phases, len(specs)))
     frames = max(2, int(round(cfg.export.seconds / env.frame_dt)))
-    everything = rollout_policy(env, policy, frames)
-    table = phase_table(everything, len(specs), phases, env.clip_duration)
-    rollout = everything.select(np.arange(len(specs)))
+
+    def evaluate_at(theta):
+        """(rollout from clip time 0, per-body table over the start phases) at θ (None: as configured)."""
+        if theta is not None:
+            env.set_theta(float(theta))
+        everything = rollout_policy(env, policy, frames)
+        table = phase_table(everything, len(specs), phases, env.clip_duration)
+        return everything.select(np.arange(len(specs))), table
+
+    rollout, table = evaluate_at(cfg.export.theta)
     out_dir.mkdir(parents=True, exist_ok=True)
     outputs = {}
     if cfg.export.usd:
@@ -226,6 +259,9 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
                     for name, row in table.items()}
         outputs["report"] = str(write_report(out_dir, rollout, reference_rollout=reference, metadata=metadata,
                                              skip_seconds=cfg.export.settle_seconds))
+    sweep = [float(t) for t in cfg.export.theta_sweep]
+    if sweep:
+        outputs.update(_theta_study(env, evaluate_at, sweep, out_dir, cfg, outputs.get("report")))
     summary = {"checkpoint": str(checkpoint), "seconds": float(frames * env.frame_dt), "device": device,
                "start_phases": [float(p) for p in phases], "walks_at": WALKS_AT, "bodies": table}
     from shapeverse_warp.io.atomic import atomic_output

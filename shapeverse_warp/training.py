@@ -36,13 +36,24 @@ def settings(cfg: DictConfig, finetune: bool = False) -> dict:
             raise ConfigError(f"train.finetune.{unknown[0]}: not a ppo setting; ppo has {', '.join(sorted(ppo))}")
         ppo.update(overrides)
     reward = plain(cfg.reward)
+    finetune_overrides = overrides if finetune else {}
     return {
         "sim": SimConfig(**plain(cfg.sim)),
         "control": ControlConfig(**plain(cfg.control)),
         "reward": RewardConfig(**{**reward, "weights": tuple(reward["weights"]), "scales": tuple(reward["scales"])}),
         "env": EnvConfig(**plain(cfg.env)),
         "ppo": PPOConfig(**ppo),
+        "ppo_finetune": finetune_overrides,
     }
+
+
+def run_body_specs(cfg: DictConfig) -> list:
+    """The bodies of a run: ``body.bodies`` plus ``body.random_count`` random ones."""
+    from shapeverse_warp.body.select import population_specs
+
+    body = cfg.body
+    return population_specs(OmegaConf.to_container(body.bodies, resolve=True), int(body.random_count),
+                            float(body.random_beta_max), int(body.random_seed), float(body.preset_fraction))
 
 
 def build_env(cfg: DictConfig, device: str, body_specs=None, **env_overrides) -> ImitationEnv:
@@ -51,7 +62,7 @@ def build_env(cfg: DictConfig, device: str, body_specs=None, **env_overrides) ->
     env_cfg = s["env"]
     for key, value in env_overrides.items():
         setattr(env_cfg, key, value)
-    specs = list(OmegaConf.to_container(cfg.body.bodies, resolve=True)) if body_specs is None else body_specs
+    specs = run_body_specs(cfg) if body_specs is None else body_specs
     base = OmegaConf.to_container(cfg.body, resolve=True)["base"]
     from shapeverse_warp.body.select import resolve_bodies
 
@@ -104,14 +115,17 @@ def run_training(cfg: DictConfig, run_dir: Path) -> Path | None:
         rank = distributed.rank
         device = str(distributed.device) if distributed.device.type == "cuda" else "cpu"
     # Each rank takes its own slice of the body population and its own reset phases.
-    specs = list(OmegaConf.to_container(cfg.body.bodies, resolve=True))
+    specs = run_body_specs(cfg)
     offset = (rank * int(cfg.train.num_envs)) % len(specs)
     env = build_env(cfg, device, body_specs=specs[offset:] + specs[:offset], seed=int(cfg.env.seed) + rank)
     target = _resume_target(cfg, run_dir)
     init = init_source(cfg, device) if target is None else None
     s = settings(cfg, finetune=init is not None)
-    log.info("device %s, %d envs, bodies %s, clip %s, obs %d, actions %d", device, env.num_envs,
-             sorted(set(env.bodies.names)), cfg.motion.clip, env.num_obs, env.num_actions)
+    names = sorted(set(env.bodies.names))
+    shown = names if len(names) <= 12 else [n for n in names if not n.startswith("random_")]
+    log.info("device %s, %d envs, bodies %s%s, clip %s, obs %d, actions %d", device, env.num_envs, shown,
+             f" and {len(names) - len(shown)} random ones" if len(shown) < len(names) else "", cfg.motion.clip,
+             env.num_obs, env.num_actions)
     runner = OnPolicyRunner(env, s["ppo"], log_dir=run_dir, device=env.device, seed=cfg.train.seed,
                             distributed=distributed, progress_bar=cfg.train.progress_bar,
                             keep_checkpoints=int(cfg.train.keep_checkpoints))
@@ -123,7 +137,7 @@ def run_training(cfg: DictConfig, run_dir: Path) -> Path | None:
         log.info("init: fine-tuning %s (%s; KL-bounded update: %s); train.init=scratch learns from scratch",
                  init if str(path) == init else f"{init} = {path}",
                  "train.init=auto on the CPU" if str(cfg.train.init) == "auto" else f"train.init={cfg.train.init}",
-                 ", ".join(f"{k}={v}" for k, v in OmegaConf.to_container(cfg.train.finetune).items()))
+                 ", ".join(f"{k}={v}" for k, v in s["ppo_finetune"].items()))
     else:
         log.info("init: from scratch (%s)", "train.init=auto on CUDA" if str(cfg.train.init) == "auto"
                  else "train.init=scratch")

@@ -24,6 +24,7 @@ EXPECTED_BODIES = {
     "large_bmi": ["base", "large_1", "large_2"],
     "population": ["base", "small_1", "small_2", "large_1", "large_2"],
     "run": ["base", "small_1", "small_2", "large_1", "large_2"],
+    "theta_population": ["base", "small_1", "small_2", "large_1", "large_2"],
 }
 
 

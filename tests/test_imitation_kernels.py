@@ -429,3 +429,34 @@ def test_sanitize_invalid_kernel_matches_twin(device, rng):
         assert np.isfinite(got).all()
         np.testing.assert_allclose(got, w, rtol=1e-6)
     np.testing.assert_allclose(r.numpy()[[0, 2, 4]], reward[[0, 2, 4]], rtol=1e-6)  # valid envs untouched
+
+
+def test_theta_reset_and_observation_kernels_match_twins(device, rng):
+    env_count = 4096
+    shape_theta = rng.uniform(0.0, 0.6, size=env_count)
+    before = rng.uniform(0.0, 1.0, size=env_count)
+    done = (rng.uniform(size=env_count) < 0.5).astype(np.int32)
+    with wp.ScopedDevice(device):
+        for probability in (0.0, 0.5, 1.0):
+            theta = _f(before)
+            wp.launch(ki.reset_theta_kernel, dim=env_count,
+                      inputs=[3, probability, _f(shape_theta), _i(done), _i([9])], outputs=[theta])
+            want = ri.reset_theta(3, probability, shape_theta, done, [9], before)
+            np.testing.assert_allclose(theta.numpy(), want, rtol=1e-6, atol=1e-7)
+            got = theta.numpy()
+            kept, reset = done == 0, done != 0
+            np.testing.assert_allclose(got[kept], before[kept], rtol=1e-6)
+            sampled = np.abs(got[reset] - shape_theta[reset]) > 1e-6
+            # Independent expectations: the shape θ without sampling, uniform draws with it.
+            if probability == 0.0:
+                assert not sampled.any()
+            else:
+                assert abs(sampled.mean() - probability) < 0.05
+                assert (got[reset][sampled] >= 0.0).all() and (got[reset][sampled] < 1.0).all()
+                if probability == 1.0:
+                    assert abs(got[reset].mean() - 0.5) < 0.03
+        obs_in = rng.normal(size=(8, 5))
+        obs = wp.array(obs_in, dtype=float)
+        wp.launch(ki.theta_observation_kernel, dim=8, inputs=[_f(before[:8]), 4], outputs=[obs])
+        np.testing.assert_allclose(obs.numpy(), ri.theta_observation(before[:8], 4, obs_in), rtol=1e-6)
+        np.testing.assert_allclose(obs.numpy()[:, 4], before[:8], rtol=1e-6)

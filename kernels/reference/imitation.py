@@ -179,6 +179,33 @@ def reset_phase(seed, clip_duration, random_start, start_phase, done, step_count
     return ref_time, episode_length
 
 
+THETA_STREAM = 7919
+
+
+def reset_theta(seed, sample_probability, shape_theta, done, step_counter, theta):
+    """Twin of ``reset_theta_kernel``: returns θ per env; envs not done keep theirs."""
+    done = np.asarray(done)
+    env_count = done.shape[0]
+    theta = np.array(theta, dtype=np.float64)
+    new = np.asarray(shape_theta, dtype=np.float64).copy()
+    if sample_probability > 0.0:
+        env = np.arange(env_count, dtype=np.int64)
+        state = rand_init(seed + THETA_STREAM, env + int(step_counter[0]) * env_count)
+        coin, state = randf(state)
+        draw, _ = randf(state)
+        new = np.where(coin < sample_probability, draw, new)
+    mask = done != 0
+    theta[mask] = new[mask]
+    return theta
+
+
+def theta_observation(theta, column, obs):
+    """Twin of ``theta_observation_kernel``."""
+    obs = np.array(obs, dtype=np.float64)
+    obs[:, column] = theta
+    return obs
+
+
 def count_step(counter):
     """Twin of ``count_step_kernel``."""
     return np.asarray(counter) + 1

@@ -127,3 +127,33 @@ def bodies_from_args(args) -> BodyBatch:
         return resolve_bodies([spec])
     except BodyError as exc:
         raise BodyError(str(exc).replace("bodies[0]: ", "").replace("bodies[0].", "")) from None
+
+
+def random_specs(count: int, beta_max: float = 3.0, seed: int = 0) -> list[dict]:
+    """``count`` body specs drawn uniformly from the shape space: β0, β1 in [−beta_max, beta_max], male
+    and female alternating, named ``random_<i>``; the same seed gives the same bodies."""
+    rng = np.random.default_rng(int(seed))
+    betas = rng.uniform(-beta_max, beta_max, size=(int(count), 2))
+    return [{"betas": [round(float(b0), 4), round(float(b1), 4)], "gender": ("male", "female")[i % 2],
+             "name": f"random_{i:03d}"} for i, (b0, b1) in enumerate(betas)]
+
+
+def population_specs(listed: list, random_count: int = 0, beta_max: float = 3.0, seed: int = 0,
+                     preset_fraction: float = 0.25) -> list:
+    """The body specs of a run: ``listed`` alone, or with ``random_count`` random bodies, ``listed``
+    repeated so it makes up about ``preset_fraction`` of the result (env i takes spec i mod len)."""
+    listed = list(listed)
+    if random_count <= 0:
+        return listed
+    randoms = random_specs(random_count, beta_max, seed)
+    if not listed or preset_fraction <= 0.0:
+        return randoms
+    repeat = max(1, round(preset_fraction * random_count / ((1.0 - min(preset_fraction, 0.99)) * len(listed))))
+    # Interleaved, so any prefix of the envs sees both kinds.
+    out, stride = [], max(1, random_count // (repeat * len(listed)))
+    pending = listed * repeat
+    for i, spec in enumerate(randoms):
+        if i % stride == 0 and pending:
+            out.append(pending.pop(0))
+        out.append(spec)
+    return out + pending

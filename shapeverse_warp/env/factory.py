@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -39,6 +40,25 @@ def base_body():
     return resolve_bodies([BASE_PRESET])
 
 
+def _quiet_extrapolation(func, *args):
+    """``func(*args)`` with its ShapeExtrapolationWarnings summarized when there are many (a random
+    population covers the whole shape space on purpose): up to three are passed on, more become one."""
+    from shapeverse_warp.errors import ShapeExtrapolationWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = func(*args)
+    extrapolated = [w for w in caught if issubclass(w.category, ShapeExtrapolationWarning)]
+    for w in caught:
+        if w not in extrapolated or len(extrapolated) <= 3:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if len(extrapolated) > 3:
+        warnings.warn(f"{len(extrapolated)} bodies lie beyond the fitted population, their capsules extrapolated "
+                      f"(first: {str(extrapolated[0].message).split(';')[0]})", ShapeExtrapolationWarning,
+                      stacklevel=3)
+    return result
+
+
 def make_env(body_specs, motion: str, env_cfg: EnvConfig, reward_cfg: RewardConfig | None = None,
              sim_cfg: SimConfig | None = None, control_cfg: ControlConfig | None = None, device=None,
              base=None) -> ImitationEnv:
@@ -47,7 +67,7 @@ def make_env(body_specs, motion: str, env_cfg: EnvConfig, reward_cfg: RewardConf
     Args:
         base: the base body B as a one-body BodyBatch (default: the ``base`` preset).
     """
-    bodies = tile_bodies(body_specs, env_cfg.num_envs)
+    bodies = _quiet_extrapolation(tile_bodies, body_specs, env_cfg.num_envs)
     base = base_body() if base is None else base
     clip = load_motion(motion)
     mean, std = population_shape_statistics()

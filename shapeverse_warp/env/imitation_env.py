@@ -45,8 +45,12 @@ class RewardConfig:
         scales: exponent scales of r_p, r_v, r_e, r_c (DeepMimic: 2, 0.1, 40, 10).
         energy_k: k in R_e = exp(-k Σ_J ‖m_J τ_J‖²) [1/(kg N m)²]; calibrated so that PD tracking of the
             walk by the base body gives R_e ≈ 0.5 (scripts/calibrate_energy_k.py, docs/REWARD.md).
-        theta_scale: θ = min(theta_max, theta_scale · ‖β − β_base‖).
+        theta_scale: θ = min(theta_max, theta_scale · ‖β − β_base‖) (β in population standard
+            deviations; with 0.25 and theta_max 1, θ reaches 1 at ‖Δβ‖ = 4, the corners of |β| ≤ 3).
         theta_max: upper bound of θ.
+        theta_sample_probability: the θ-conditioned mode's distribution: at every reset an env's θ is,
+            with this probability, a uniform draw in [0, 1), else its body's shape θ (0: always the shape
+            θ). Use with ``env.observe_theta`` so the policy knows the trade-off it is rewarded for.
     """
 
     weights: tuple = (0.65, 0.1, 0.15, 0.1)
@@ -56,6 +60,7 @@ class RewardConfig:
     energy_k: float = 1.05e-7
     theta_scale: float = 0.1
     theta_max: float = 0.5
+    theta_sample_probability: float = 0.0
 
     def validate(self):
         if len(self.weights) != 4 or len(self.scales) != 4:
@@ -64,6 +69,8 @@ class RewardConfig:
             raise ConfigError(f"reward: weights and scales must be >= 0, got {self.weights}, {self.scales}")
         if not (0.0 <= self.theta_max <= 1.0):
             raise ConfigError(f"reward.theta_max: must lie in [0, 1], got {self.theta_max}")
+        if not (0.0 <= self.theta_sample_probability <= 1.0):
+            raise ConfigError(f"reward.theta_sample_probability: must lie in [0, 1], got {self.theta_sample_probability}")
         if self.energy_k < 0 or self.theta_scale < 0:
             raise ConfigError("reward.energy_k and reward.theta_scale must be >= 0")
 
@@ -84,6 +91,7 @@ class EnvConfig:
         random_start: reset at a random clip phase (else at t = 0).
         seed: seed of the reset phases.
         use_graph: capture the whole step in one graph.
+        observe_theta: append the env's θ to the observation (the θ-conditioned mode).
     """
 
     num_envs: int = 8
@@ -97,6 +105,7 @@ class EnvConfig:
     random_start: bool = True
     seed: int = 0
     use_graph: bool = True
+    observe_theta: bool = False
 
 
 def shape_state(bodies: BodyBatch, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
@@ -157,7 +166,8 @@ class ImitationEnv:
         self._setup_actions(types, control_cfg)
         body_count = skeleton.BODY_COUNT
         self.shape_size = 2 * body_count
-        self.num_obs = ki.observation_size(body_count, self.shape_size)
+        self.num_obs = ki.observation_size(body_count, self.shape_size) + int(bool(env_cfg.observe_theta))
+        self._theta_probability = float(reward_cfg.theta_sample_probability)
 
         dev = self.wp_device
         n = self.num_envs
@@ -233,7 +243,8 @@ class ImitationEnv:
         self.bodies = bodies
         self.reference = ReferenceMotion(self.clip, bodies, device=dev, joint_types=self.sim.joint_types_np)
         self.theta_np = theta_of(bodies.betas, self.base_betas, self.reward_cfg)
-        self._theta = wp.array(self.theta_np, dtype=float, device=dev)
+        self._shape_theta = wp.array(self.theta_np, dtype=float, device=dev)
+        self._theta = wp.array(self.theta_np, dtype=float, device=dev)  # this episode's θ per env
         self._subtree_mass = wp.array(bodies.subtree_mass.astype(f32), dtype=float, device=dev)
         self._body_mass = wp.array(bodies.mass.astype(f32), dtype=float, device=dev)
         self._body_com = wp.array(bodies.com.astype(f32), dtype=wp.vec3, device=dev)
@@ -252,6 +263,18 @@ class ImitationEnv:
         if phases.shape[0] != self.num_envs or not np.all((phases >= 0.0) & (phases < 1.0)):
             raise ValueError(f"set_start_phases: expected {self.num_envs} phases in [0, 1), got {phases}")
         self.start_phase.assign(phases)
+
+    def set_theta(self, theta) -> None:
+        """Fixes θ per env (a scalar or one value per env) in place of the shape mapping, with no sampling
+        at resets (evaluation at a chosen θ). Host-side call, before ``reset``."""
+        values = np.broadcast_to(np.asarray(theta, dtype=np.float32), (self.num_envs,)).copy()
+        if not np.all((values >= 0.0) & (values <= 1.0)):
+            raise ConfigError(f"theta: must lie in [0, 1], got {theta}")
+        self.theta_np = values
+        self._shape_theta.assign(values)
+        self._theta.assign(values)
+        self._theta_probability = 0.0
+        self._graph = None
 
     def set_bodies(self, bodies: BodyBatch):
         """Replace every env's body in place (no world rebuild); episodes restart. Host-side call, made
@@ -275,6 +298,9 @@ class ImitationEnv:
             outputs=[out],
             device=self.wp_device,
         )
+        if self.cfg.observe_theta:
+            wp.launch(ki.theta_observation_kernel, dim=self.num_envs, inputs=[self._theta, self.num_obs - 1],
+                      outputs=[out], device=self.wp_device)
 
     def _evaluate_next(self):
         """Reference at the next frame (clip time + dt) into ``ref_next``."""
@@ -288,6 +314,9 @@ class ImitationEnv:
                   inputs=[int(self.cfg.seed), self.clip_duration, int(self.cfg.random_start), self.start_phase,
                           mask, self.step_counter],
                   outputs=[self.ref_time, self.episode_length], device=self.wp_device)
+        wp.launch(ki.reset_theta_kernel, dim=self.num_envs,
+                  inputs=[int(self.cfg.seed), self._theta_probability, self._shape_theta, mask, self.step_counter],
+                  outputs=[self._theta], device=self.wp_device)
         self.reference.evaluate(self.ref_time, self.ref_now)
         wp.launch(ki.root_from_reference_kernel, dim=self.num_envs,
                   inputs=[self.ref_now.body_pos, self.ref_now.body_lin_vel],
@@ -409,6 +438,7 @@ class ImitationEnv:
             "ref_time": self.ref_time.numpy().copy(),
             "episode_length": self.episode_length.numpy().copy(),
             "step_counter": self.step_counter.numpy().copy(),
+            "theta": self._theta.numpy().copy(),
         }
 
     def load_state_dict(self, state: dict):
@@ -419,6 +449,8 @@ class ImitationEnv:
         self.ref_time.assign(state["ref_time"])
         self.episode_length.assign(state["episode_length"])
         self.step_counter.assign(state["step_counter"])
+        if "theta" in state:
+            self._theta.assign(state["theta"])
         self.sim.refresh_kinematics()
         self.sim.read_state()
         self._evaluate_next()

@@ -423,8 +423,9 @@ class OnPolicyRunner:
         return obs, log
 
     # ----------------------------------------------------------------------------------- training
-    def learn(self, num_iterations: int, save_interval: int = 50) -> None:
-        """Runs ``num_iterations`` more iterations; checkpoints every ``save_interval`` and at the end."""
+    def learn(self, num_iterations: int, save_interval: int = 50, save_at_end: bool = True) -> None:
+        """Runs ``num_iterations`` more iterations; checkpoints every ``save_interval`` and (unless
+        ``save_at_end`` is False) at the end."""
         from tqdm import tqdm
 
         obs = self._initial_obs()
@@ -473,7 +474,8 @@ class OnPolicyRunner:
                     break
                 if save_interval and self.iteration % save_interval == 0 and self.iteration < last:
                     self._save_to_log_dir()
-            self._save_to_log_dir()
+            if save_at_end or stopped is not None:
+                self._save_to_log_dir()
             if stopped is None and (self.distributed is None or self.world_size == 1):
                 stopped = signals.pending()  # a signal during the last iteration's save
             if stopped is not None:
