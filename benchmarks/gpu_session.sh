@@ -2,12 +2,13 @@
 # Every GPU step of a session in one call, on a machine prepared as ../shared/GPU.md describes (wheels
 # staged into /tmp/site, /tmp/wh/env.sh written). Logs and result lines go to $OUT (or ./gpu-out).
 #
-#   bash benchmarks/gpu_session.sh [tests|bench|settings|envbench|train|eval|all]   (default: all = tests + bench)
+#   bash benchmarks/gpu_session.sh [tests|bench|settings|envbench|ttq|theta|theta_eval|all]   (default: all = tests + bench)
 #
 # One mode per device call (each stays under the 10-minute limit of a call): tests (CUDA kernel tests), bench
 # (β → capsules, retarget FK, raw physics with the nv_humanoid anchor), settings (tracking cost vs speed of
-# physics settings at 8192 worlds), envbench (full env step vs raw, PPO samples/s), train (time-to-quality,
-# resumes across calls), eval (success and MPJPE per body of the latest time-to-quality checkpoint).
+# physics settings at 8192 worlds), envbench (full env step vs raw, PPO samples/s), ttq (time-to-quality of
+# the population from scratch, resumes across calls), theta (θ-conditioned training from the shipped policy,
+# the policy returned in $OUT), theta_eval (that policy on 50 unseen random bodies; needs theta first).
 #
 # Notes for that machine: it has no package index, and an editable install through its own setuptools does
 # not map kernels/ onto shapeverse_warp.kernels, so the script puts the source tree on PYTHONPATH with a
@@ -56,22 +57,31 @@ if [[ $what == envbench ]]; then
   grep -h '^{' "$out/env_throughput.txt" "$out/train_throughput.txt" | cut -c1-200
 fi
 
-if [[ $what == train ]]; then
-  # Time-to-quality: ~9 minutes of training per call; call again to resume in the same directory.
-  run=/tmp/ttq
-  resume=false
-  [[ -f $run/checkpoints/latest ]] && resume=true
-  timeout 560 python train.py +experiment=population train.device=cuda:0 train.progress_bar=false \
-    train.evaluate_at_end=false train.resume=$resume hydra.run.dir=$run > "$out/train.txt" 2>&1
-  cp $run/metrics.csv "$out/" 2>/dev/null
-  tail -2 "$out/train.txt"
+if [[ $what == ttq ]]; then
+  # Time-to-quality of the main job (population, from scratch on CUDA): evaluated every 60 s of training over
+  # 3 start phases per body, until all five walk; ~8 minutes. Call again to resume (same run directory).
+  timeout 570 python benchmarks/time_to_quality.py --run-dir /tmp/ttq --mark-s 60 --max-wall-s 420 --until walk \
+    --tag population +experiment=population train.device=cuda:0 > "$out/ttq.txt" 2>&1
+  grep -h '^{' "$out/ttq.txt" | cut -c1-400
+  tail -2 "$out/ttq.txt"
 fi
-if [[ $what == eval ]]; then
-  # Success and MPJPE per body over 10-s deterministic rollouts of the latest time-to-quality checkpoint.
-  timeout 500 python evaluate.py +experiment=population train.device=cuda:0 checkpoint=/tmp/ttq/checkpoints \
-    export.seconds=10 hydra.run.dir=/tmp/ttq/eval > "$out/eval.txt" 2>&1
-  cp /tmp/ttq/eval/report.md /tmp/ttq/eval/metrics.json "$out/" 2>/dev/null
-  tail -2 "$out/eval.txt"
+if [[ $what == theta ]]; then
+  # The θ-conditioned population (theta_population: presets + 3000 random bodies, θ sampled and observed),
+  # warm-started from the shipped policy; evaluated every 120 s; the stripped policy comes back in $out.
+  timeout 570 python benchmarks/time_to_quality.py --run-dir /tmp/theta --mark-s 120 --max-wall-s 400 --until never \
+    --tag theta_population --export /tmp/theta/walk_theta.pt +experiment=theta_population train.device=cuda:0 \
+    > "$out/theta.txt" 2>&1
+  cp /tmp/theta/walk_theta.pt "$out/" 2>/dev/null
+  grep -h '^{' "$out/theta.txt" | cut -c1-400
+  tail -2 "$out/theta.txt"
+fi
+if [[ $what == theta_eval ]]; then
+  # The θ-conditioned policy on 50 random bodies it never saw (seed 1) and the presets, 9 start phases each.
+  timeout 400 python evaluate.py +experiment=theta_population train.device=cuda:0 checkpoint=/tmp/theta/walk_theta.pt \
+    export.random_bodies=50 export.start_phases=8 export.seconds=10 export.usd=false export.preview=false \
+    hydra.run.dir=/tmp/theta_eval > "$out/theta_eval.txt" 2>&1
+  cp /tmp/theta_eval/evaluation.json "$out/theta_eval.json" 2>/dev/null
+  tail -2 "$out/theta_eval.txt" | cut -c1-600
 fi
 cp benchmarks/results/*.jsonl "$out/" 2>/dev/null
 exit 0

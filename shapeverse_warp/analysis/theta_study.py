@@ -81,9 +81,8 @@ def markdown_section(rows: list[dict], literature: list[dict], observes_theta: b
     thetas = sorted({r["theta"] for r in rows})
     lines = ["## θ study", ""]
     if not observes_theta:
-        lines += ["The policy does not observe θ: every θ gives the same actions, so differences across θ "
-                  "are nil (every θ gives the same rollout). Use a θ-conditioned policy (e.g. `checkpoint=pretrained:walk_theta`).",
-                  ""]
+        lines += ["The policy does not observe θ: every θ gives the same actions and the same rollout. Use a "
+                  "θ-conditioned policy (e.g. `checkpoint=pretrained:walk_theta`).", ""]
     lines += [f"Every body rolled out at θ = {', '.join(f'{t:g}' for t in thetas)} (θ set for all bodies alike); "
               f"metrics per row in `{SWEEP_FILE}`, curves in `{SWEEP_FIGURE}`.", "",
               f"![metrics against θ]({SWEEP_FIGURE})", "",

@@ -70,7 +70,8 @@ class RewardConfig:
         if not (0.0 <= self.theta_max <= 1.0):
             raise ConfigError(f"reward.theta_max: must lie in [0, 1], got {self.theta_max}")
         if not (0.0 <= self.theta_sample_probability <= 1.0):
-            raise ConfigError(f"reward.theta_sample_probability: must lie in [0, 1], got {self.theta_sample_probability}")
+            raise ConfigError("reward.theta_sample_probability: must lie in [0, 1], "
+                              f"got {self.theta_sample_probability}")
         if self.energy_k < 0 or self.theta_scale < 0:
             raise ConfigError("reward.energy_k and reward.theta_scale must be >= 0")
 
