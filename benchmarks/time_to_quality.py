@@ -116,6 +116,7 @@ def main() -> int:
     eval_env = build_env(cfg, device, body_specs=specs, num_envs=len(specs) * len(phases), random_start=False,
                          max_episode_length=10**9)
     eval_env.set_start_phases(np.repeat(phases, len(specs)))
+    eval_env.set_theta(eval_env.theta_np.copy())  # each body's shape θ, never sampled
     frames = int(round(args.seconds / eval_env.frame_dt))
     dev = wp.get_device(device)
     results = ROOT / "benchmarks" / "results" / f"{datetime.date.today()}-{str(dev).replace(':', '')}.jsonl"

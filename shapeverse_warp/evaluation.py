@@ -189,7 +189,7 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
 
     rows, comparisons = [], {}
     for theta in sweep:
-        rollout, table = evaluate_at(theta)
+        rollout, table = evaluate_at(float(theta))
         analyses, _, _ = analyze_run(rollout, skip_seconds=cfg.export.settle_seconds)
         rows += sweep_rows(theta, analyses, table)
         comparisons[theta] = literature_comparison(analyses)
@@ -230,14 +230,15 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     frames = max(2, int(round(cfg.export.seconds / env.frame_dt)))
 
     def evaluate_at(theta):
-        """(rollout from clip time 0, per-body table over the start phases) at θ (None: as configured)."""
-        if theta is not None:
-            env.set_theta(float(theta))
+        """(rollout from clip time 0, per-body table over the start phases) at θ (one value or one per
+        env); never sampled at resets."""
+        env.set_theta(theta)
         everything = rollout_policy(env, policy, frames)
         table = phase_table(everything, len(specs), phases, env.clip_duration)
         return everything.select(np.arange(len(specs))), table
 
-    rollout, table = evaluate_at(cfg.export.theta)
+    shape_theta = env.theta_np.copy()
+    rollout, table = evaluate_at(shape_theta if cfg.export.theta is None else float(cfg.export.theta))
     out_dir.mkdir(parents=True, exist_ok=True)
     outputs = {}
     if cfg.export.usd:
