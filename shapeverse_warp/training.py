@@ -66,7 +66,8 @@ def build_env(cfg: DictConfig, device: str, body_specs=None, **env_overrides) ->
     base = OmegaConf.to_container(cfg.body, resolve=True)["base"]
     from shapeverse_warp.body.select import resolve_bodies
 
-    return make_env(specs, cfg.motion.clip, env_cfg, s["reward"], s["sim"], s["control"], device=device,
+    motion = OmegaConf.to_container(cfg.motion, resolve=True)  # clip and loader options (unit, up, ...)
+    return make_env(specs, motion, env_cfg, s["reward"], s["sim"], s["control"], device=device,
                     base=resolve_bodies([base]))
 
 

@@ -59,10 +59,11 @@ def _quiet_extrapolation(func, *args):
     return result
 
 
-def make_env(body_specs, motion: str, env_cfg: EnvConfig, reward_cfg: RewardConfig | None = None,
+def make_env(body_specs, motion, env_cfg: EnvConfig, reward_cfg: RewardConfig | None = None,
              sim_cfg: SimConfig | None = None, control_cfg: ControlConfig | None = None, device=None,
              base=None) -> ImitationEnv:
-    """An imitation env for the given bodies (preset names or body dicts) and clip (name or path).
+    """An imitation env for the given bodies (preset names or body dicts) and clip (name or path, or the
+    ``motion`` config group as a mapping: clip and loader options).
 
     Args:
         base: the base body B as a one-body BodyBatch (default: the ``base`` preset).
