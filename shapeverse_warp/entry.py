@@ -1,23 +1,219 @@
-"""Error handling of the hydra entry points: one clear line and a non-zero exit for bad input."""
+"""Error handling of the hydra entry points: one clear line and a non-zero exit for bad input.
 
+``train.py`` and ``evaluate.py`` call :func:`run_main`, which, before hydra starts (so that nothing is
+written for a bad command line), composes the configuration itself (:func:`compose_config`), turns
+hydra's composition errors into one line naming the key and the allowed values
+(:func:`hydra_error_line`), validates every field (:mod:`shapeverse_warp.validation`) and checks that a
+training run directory holds no earlier run (:func:`check_fresh_run_dir`); then it runs the hydra job with
+SIGINT/SIGTERM handled (:mod:`shapeverse_warp.signals`). ``HYDRA_FULL_ERROR=1`` shows full tracebacks.
+"""
+
+import difflib
 import logging
 import os
+import shutil
 import sys
 from pathlib import Path
 
-from shapeverse_warp.errors import ShapeverseError
+from shapeverse_warp.errors import ConfigError, ShapeverseError
+from shapeverse_warp.signals import Interrupted, TrainingStopped, exit_status
+
+
+def _full_errors() -> bool:
+    return os.environ.get("HYDRA_FULL_ERROR") == "1"
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return lines[0] if lines else type(exc).__name__
 
 
 def guarded(func, *args, **kwargs):
-    """Call ``func``; a :class:`ShapeverseError` or OSError prints ``error: ...`` and exits with 2 (the
-    traceback only with ``HYDRA_FULL_ERROR=1``)."""
+    """Call ``func``; a :class:`ShapeverseError`, an OSError or an omegaconf error prints ``error: ...``
+    and exits with 2 (the traceback only with ``HYDRA_FULL_ERROR=1``). A run stopped by a signal
+    (:class:`~shapeverse_warp.signals.TrainingStopped`, :class:`~shapeverse_warp.signals.Interrupted`)
+    prints one ``interrupted: ...`` line and exits with 128 + the signal number."""
+    from omegaconf.errors import OmegaConfBaseException
+
     try:
         return func(*args, **kwargs)
-    except (ShapeverseError, OSError) as exc:
-        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+    except TrainingStopped as exc:
+        print(f"interrupted: {exc}; continue with train.resume=true", file=sys.stderr)
+        sys.exit(exit_status(exc.signum))
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else 2
+        print(f"interrupted: {'SIGINT' if signum == 2 else 'SIGTERM'} outside the training loop; "
+              "nothing was saved by this step", file=sys.stderr)
+        sys.exit(exit_status(signum))
+    except (ShapeverseError, OSError, OmegaConfBaseException) as exc:
+        if _full_errors():
+            raise
+        message = exc if not isinstance(exc, OmegaConfBaseException) else _omegaconf_line(exc)
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+def _omegaconf_line(exc) -> str:
+    key = getattr(exc, "full_key", None)
+    return f"{key}: {_first_line(exc)}" if key else _first_line(exc)
+
+
+# ----------------------------------------------------------------------------------- before hydra starts
+def compose_config(overrides: list[str], config_dir: Path):
+    """The configuration hydra will compose for these overrides (hydra node included)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(Path(config_dir).resolve()), version_base=None):
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=True)
+
+
+def _unknown_key_line(key: str) -> str:
+    from dataclasses import fields
+
+    from shapeverse_warp.config import GROUPS, Config
+
+    group, _, rest = key.partition(".")
+    if group in GROUPS and rest:
+        known = sorted(f.name for f in fields(GROUPS[group]))
+        where, name, prefix = group, rest, f"{group}."
+    else:
+        known = sorted(f.name for f in fields(Config))
+        where, name, prefix = "the configuration", key, ""
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f" (did you mean {prefix}{close[0]}?)" if close else ""
+    return f"{key}: unknown key{hint}; {where} has {', '.join(known)}"
+
+
+def hydra_error_line(exc: BaseException, overrides: list[str]) -> str:
+    """One line for a hydra composition or override error, naming the key and the allowed values."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+
+    if isinstance(exc, MissingConfigException) and getattr(exc, "missing_cfg_file", None):
+        missing = str(exc.missing_cfg_file)
+        group, _, option = missing.rpartition("/")
+        given = next((arg for arg in overrides if arg.lstrip("+~").partition("=")[0] == group), None)
+        options = [o for o in (exc.options or []) if o != "schema"]
+        if group and options:
+            return f"{given or group}: no {group} {option!r}; {group} options are {', '.join(options)}"
+        return f"{missing}: {_first_line(exc)}"
+    if isinstance(exc, OverrideParseException):
+        return f"{exc.override}: cannot parse the override ({_first_line(exc)})"
+    cause = exc.__cause__ or exc.__context__
+    key = getattr(cause, "full_key", None)
+    if key and isinstance(cause, (ConfigAttributeError, ConfigKeyError)):
+        return _unknown_key_line(key)
+    if key:
+        return f"{key}: {_first_line(cause)}"
+    return _first_line(exc)
+
+
+def check_fresh_run_dir(cfg, run_dir: Path | None = None) -> None:
+    """A training run directory that already holds a run (``checkpoints/`` or ``metrics.csv``) is refused
+    unless ``train.resume`` continues it or ``train.overwrite`` replaces it. ``run_dir``: default
+    ``hydra.run.dir`` of ``cfg``.
+
+    Raises:
+        ConfigError: naming the directory and both ways out.
+    """
+    from omegaconf import OmegaConf
+
+    if run_dir is None:
+        try:
+            run_dir = Path(OmegaConf.select(cfg, "hydra.run.dir"))
+        except Exception:  # an interpolation only hydra's job can resolve (${hydra:...}): hydra decides
+            return
+    resume = cfg.train.get("resume")
+    if resume in (True, "true", "True"):
+        pointer = Path(run_dir) / "checkpoints" / "latest"
+        if not pointer.is_file():
+            raise ConfigError(f"train.resume: {pointer.parent}: no checkpoint file and no checkpoints/latest "
+                              "pointer (nothing to resume in this hydra.run.dir)")
+        return
+    if resume not in (False, None, "false", "False", ""):
+        if not Path(str(resume)).expanduser().exists():
+            raise ConfigError(f"train.resume: {resume} does not exist")
+        return
+    if cfg.train.get("overwrite"):
+        return
+    found = previous_run_outputs(Path(run_dir))
+    if found:
+        names = ", ".join(p.name + ("/" if p.is_dir() else "") for p in found)
+        raise ConfigError(f"hydra.run.dir: {run_dir} already holds a run ({names}); continue it with "
+                          "train.resume=true, replace it with train.overwrite=true, or choose another "
+                          "hydra.run.dir")
+
+
+def previous_run_outputs(run_dir: Path) -> list[Path]:
+    """What an earlier training run left in ``run_dir``: checkpoints/, metrics.csv, TensorBoard event
+    files, evaluation/."""
+    if not run_dir.is_dir():
+        return []
+    found = [run_dir / name for name in ("checkpoints", "metrics.csv", "evaluation") if (run_dir / name).exists()]
+    found += sorted(run_dir.glob("events.out.tfevents.*"))
+    if found == [run_dir / "checkpoints"] and not any((run_dir / "checkpoints").iterdir()):
+        return []  # an empty checkpoints/ (a run that failed before its first save)
+    return found
+
+
+def clear_previous_run(cfg, run_dir: Path) -> None:
+    """With ``train.overwrite=true``: remove an earlier run's outputs from ``run_dir`` (rank 0 only)."""
+    if not cfg.train.get("overwrite") or os.environ.get("RANK", "0") != "0":
+        return
+    for path in previous_run_outputs(Path(run_dir)):
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    logging.getLogger("shapeverse_warp").info("train.overwrite: removed the earlier run's outputs in %s", run_dir)
+
+
+def precheck(argv: list[str], config_dir: Path, purpose: str) -> None:
+    """Everything that can be checked before hydra creates the run directory; one ``error:`` line and
+    exit 2 on failure (a traceback with ``HYDRA_FULL_ERROR=1``). Command lines with hydra's own flags
+    (``--help``, ``--cfg``, ``-m``...) are left to hydra."""
+    check_run_dir(argv)
+    if any(arg.startswith("-") for arg in argv):
+        return
+    from shapeverse_warp.validation import validate_config
+
+    try:
+        cfg = compose_config(argv, config_dir)
+    except Exception as exc:  # hydra and omegaconf raise many types for bad overrides
+        if _full_errors():
+            raise
+        print(f"error: {hydra_error_line(exc, argv)}", file=sys.stderr)
+        sys.exit(2)
+    try:
+        validate_config(cfg, purpose)
+        if purpose == "train":
+            check_fresh_run_dir(cfg)
+    except ShapeverseError as exc:
+        if _full_errors():
             raise
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    finally:
+        from hydra.core.global_hydra import GlobalHydra
+
+        GlobalHydra.instance().clear()
+
+
+def run_main(main, argv: list[str], config_dir: Path, purpose: str) -> int:
+    """``precheck``, then the hydra ``main`` with SIGINT/SIGTERM handled; returns the exit status."""
+    from shapeverse_warp.cli import one_line_warnings
+    from shapeverse_warp.signals import graceful_stop
+
+    one_line_warnings()
+    precheck(argv, config_dir, purpose)
+    with graceful_stop():
+        try:
+            return main() or 0
+        except KeyboardInterrupt as exc:
+            signum = exc.signum if isinstance(exc, Interrupted) else 2
+            print(f"interrupted: {'SIGINT' if signum == 2 else 'SIGTERM'} before the job started; nothing was "
+                  "saved", file=sys.stderr)
+            return exit_status(signum)
 
 
 def check_run_dir(argv: list[str]) -> None:

@@ -162,6 +162,8 @@ class Case:
     expect: list[str]
     entry: str = "cli"
     outputs: list[Path] = field(default_factory=list)
+    unchanged: list[Path] = field(default_factory=list)
+    """Existing files (or folders, compared file by file) that the failed command must leave as they were."""
 
 
 CASES = {}
@@ -384,7 +386,7 @@ def betas_too_long(tmp):
 
 @case
 def betas_out_of_range(tmp):
-    return body(tmp, "--betas", "4.5,0", ["betas[0]: 4.5", "outside the supported range"])
+    return body(tmp, "--betas", "7.5,0", ["betas[0]: 7.5", "outside the supported range"])
 
 
 @case
@@ -420,8 +422,8 @@ def preset_unknown(tmp):
 @case
 def retarget_with_bad_body(tmp):
     out_json, out_usd = tmp / "out" / "walk.json", tmp / "out" / "walk.usda"
-    return Case(["motion", "retarget", "--motion", "walk", "--betas", "0,3.5", "--json", str(out_json),
-                 "--usd", str(out_usd)], ["betas[1]: 3.5", "outside"], outputs=[out_json, out_usd])
+    return Case(["motion", "retarget", "--motion", "walk", "--betas", "0,4.5", "--json", str(out_json),
+                 "--usd", str(out_usd)], ["betas[1]: 4.5", "outside"], outputs=[out_json, out_usd])
 
 
 @case
@@ -465,7 +467,7 @@ def train(tmp, overrides, expect, entry="train"):
     run_dir = tmp / "run"
     argv = [*overrides, f"hydra.run.dir={run_dir}", "train.device=cpu", "train.num_envs=2",
             "train.max_iterations=1", "train.evaluate_at_end=false", "train.progress_bar=false"]
-    return Case(argv, expect, entry=entry, outputs=[run_dir / "checkpoints", run_dir / "metrics.csv"])
+    return Case(argv, expect, entry=entry, outputs=[run_dir / "checkpoints", run_dir / "metrics.csv", run_dir])
 
 
 @case
@@ -480,7 +482,7 @@ def config_wrong_type_float(tmp):
 
 @case
 def config_unknown_key(tmp):
-    return train(tmp, ["env.no_such_key=1"], ["env.no_such_key", "not in 'EnvSchema'"])
+    return train(tmp, ["env.no_such_key=1"], ["env.no_such_key", "unknown key", "max_episode_length"])
 
 
 @case
@@ -490,7 +492,7 @@ def config_unknown_key_appended(tmp):
 
 @case
 def config_unknown_experiment(tmp):
-    return train(tmp, ["+experiment=nope"], ["experiment/nope", "average"])
+    return train(tmp, ["+experiment=nope"], ["+experiment=nope", "no experiment 'nope'", "average, large_bmi"])
 
 
 @case
@@ -515,7 +517,9 @@ def config_bad_body_in_population(tmp):
 @case
 def config_motion_file_bad(tmp):
     path = write_amass(tmp / "wide.npz", poses=np.zeros((4, 70)))
-    return train(tmp, [f"motion.clip={path}"], ["wide.npz", "poses", "width 70"])
+    case_ = train(tmp, [f"motion.clip={path}"], ["wide.npz", "poses", "width 70"])
+    case_.outputs = case_.outputs[:-1]  # read inside the job: hydra has created the run directory
+    return case_
 
 
 @case
@@ -592,6 +596,338 @@ def checkpoint_latest_dangling(tmp):
                 ["latest", "model_40.pt", "does not exist"], entry="evaluate", outputs=[run_dir / "rollout.usdc"])
 
 
+# Round 2: every config field is checked (type, finite, range, choices, lengths, combinations) before hydra
+# creates the run directory, so a refused command writes nothing.
+def config(tmp, overrides, *expect):
+    return train(tmp, overrides, list(expect))
+
+
+@case
+def config_bodies_empty(tmp):
+    return config(tmp, ["body.bodies=[]"], "body.bodies", "non-empty list", "base, small_1")
+
+
+@case
+def config_mini_batches_exceed_samples(tmp):
+    # 2 envs x 8 steps = 16 samples: 1000 minibatches used to loop over 984 empty ones (NaN loss, a hang).
+    return config(tmp, ["ppo.num_mini_batches=1000", "ppo.num_steps_per_env=8"], "ppo.num_mini_batches",
+                  "16 samples", "at most 16")
+
+
+@case
+def config_save_interval_zero(tmp):
+    return config(tmp, ["train.save_interval=0"], "train.save_interval", ">= 1", "got 0")
+
+
+@case
+def config_max_episode_length_zero(tmp):
+    return config(tmp, ["env.max_episode_length=0"], "env.max_episode_length", ">= 1")
+
+
+@case
+def config_export_seconds_zero(tmp):
+    return config(tmp, ["export.seconds=0"], "export.seconds", "> 0", "got 0.0")
+
+
+@case
+def config_export_seconds_nan(tmp):
+    return config(tmp, ["export.seconds=nan"], "export.seconds", "finite")
+
+
+@case
+def config_export_seconds_huge(tmp):
+    return config(tmp, ["export.seconds=1e9"], "export.seconds", "<= 600")
+
+
+@case
+def config_learning_rate_nan(tmp):
+    return config(tmp, ["ppo.learning_rate=nan"], "ppo.learning_rate", "finite", "nan")
+
+
+@case
+def config_learning_rate_negative(tmp):
+    return config(tmp, ["ppo.learning_rate=-0.001"], "ppo.learning_rate", "> 0")
+
+
+@case
+def config_gamma_above_one(tmp):
+    return config(tmp, ["ppo.gamma=1.5"], "ppo.gamma", "<= 1", "1.5")
+
+
+@case
+def config_min_lr_above_max(tmp):
+    return config(tmp, ["ppo.min_learning_rate=0.1", "ppo.max_learning_rate=0.01"], "ppo.min_learning_rate",
+                  "above", "ppo.max_learning_rate")
+
+
+@case
+def config_hidden_dims_empty(tmp):
+    return config(tmp, ["ppo.actor_hidden_dims=[]"], "ppo.actor_hidden_dims", "at least 1")
+
+
+@case
+def config_hidden_dim_zero(tmp):
+    return config(tmp, ["ppo.critic_hidden_dims=[256,0]"], "ppo.critic_hidden_dims[1]", ">= 1")
+
+
+@case
+def config_activation_unknown(tmp):
+    return config(tmp, ["ppo.activation=gelu"], "ppo.activation", "elu, relu, tanh, silu", "'gelu'")
+
+
+@case
+def config_schedule_unknown(tmp):
+    return config(tmp, ["ppo.schedule=cosine"], "ppo.schedule", "adaptive, fixed")
+
+
+@case
+def config_sim_fps_inf(tmp):
+    return config(tmp, ["sim.fps=inf"], "sim.fps", "finite", "inf")
+
+
+@case
+def config_substeps_zero(tmp):
+    return config(tmp, ["sim.substeps=0"], "sim.substeps", ">= 1")
+
+
+@case
+def config_nconmax_zero(tmp):
+    return config(tmp, ["sim.nconmax=0"], "sim.nconmax", ">= 1")
+
+
+@case
+def config_solver_unknown(tmp):
+    return config(tmp, ["sim.solver=featherstone"], "sim.solver", "mujoco_warp, mujoco_c")
+
+
+@case
+def config_reward_weights_length(tmp):
+    return config(tmp, ["reward.weights=[1,2]"], "reward.weights", "4 values")
+
+
+@case
+def config_reward_weight_negative(tmp):
+    return config(tmp, ["reward.weights=[0.65,-0.1,0.15,0.1]"], "reward.weights[1]", ">= 0", "-0.1")
+
+
+@case
+def config_theta_max_above_one(tmp):
+    return config(tmp, ["reward.theta_max=2"], "reward.theta_max", "<= 1")
+
+
+@case
+def config_seed_negative(tmp):
+    return config(tmp, ["train.seed=-1"], "seed", ">= 0", "got -1")
+
+
+@case
+def config_num_envs_zero(tmp):
+    return config(tmp, ["env.num_envs=0"], "env.num_envs", ">= 1", "got 0")
+
+
+@case
+def config_gains_unknown_group(tmp):
+    return config(tmp, ["+control.gains.tail=[1,2,3]"], "control.gains.tail", "unknown joint group", "leg")
+
+
+@case
+def config_gain_negative(tmp):
+    return config(tmp, ["control.gains.leg=[800,-80,400]"], "control.gains.leg[1]", ">= 0")
+
+
+@case
+def config_action_scale_zero(tmp):
+    return config(tmp, ["control.action_scale=0"], "control.action_scale", "> 0")
+
+
+@case
+def config_usd_path_extension(tmp):
+    return config(tmp, ["export.usd_path=rollout.txt"], "export.usd_path", ".usda, .usdc or .usd")
+
+
+@case
+def config_motion_clip_missing(tmp):
+    return config(tmp, [f"motion.clip={tmp / 'nowhere.bvh'}"], "motion.clip", "nowhere.bvh", "walk, run")
+
+
+@case
+def config_base_unknown_preset(tmp):
+    return config(tmp, ["body.base=giant"], "body.base", "'giant'", "large_1")
+
+
+@case
+def config_body_height_unreachable(tmp):
+    return config(tmp, ["body.bodies=[{height:2.6,mass:80}]"], "body.bodies[0]", "outside the shape space",
+                  "reachable", "stature")
+
+
+@case
+def config_finetune_unknown_key(tmp):
+    return config(tmp, ["+train.finetune.warmup=3"], "train.finetune.warmup", "not a ppo setting")
+
+
+@case
+def config_finetune_bad_value(tmp):
+    return config(tmp, ["train.finetune.max_kl=-1"], "train.finetune.max_kl", "> 0")
+
+
+@case
+def config_keep_checkpoints_negative(tmp):
+    return config(tmp, ["train.keep_checkpoints=-2"], "train.keep_checkpoints", ">= 0")
+
+
+@case
+def config_overwrite_with_resume(tmp):
+    return config(tmp, ["train.overwrite=true", "train.resume=true"], "train.overwrite", "choose one")
+
+
+@case
+def config_evaluate_under_two_frames(tmp):
+    # 0.02 s is 1.2 frames at 60 Hz: evaluation used to round it up to a 2-frame "success 1.00" report.
+    run_dir = tmp / "eval"
+    return Case([f"checkpoint={tmp / 'model.pt'}", f"hydra.run.dir={run_dir}", "train.device=cpu",
+                 "export.seconds=0.02"], ["export.seconds", "1.2 frames", "at least 2"], entry="evaluate",
+                outputs=[run_dir])
+
+
+# hydra's composition and override errors: one line naming the key and what is allowed.
+@case
+def hydra_typo_key(tmp):
+    return config(tmp, ["train.max_iteration=3"], "train.max_iteration:", "unknown key",
+                  "did you mean train.max_iterations?", "save_interval")
+
+
+@case
+def hydra_typo_key_evaluate(tmp):
+    run_dir = tmp / "eval"
+    return Case(["checkpoint=x.pt", f"hydra.run.dir={run_dir}", "export.second=3"],
+                ["export.second:", "did you mean export.seconds?"], entry="evaluate", outputs=[run_dir])
+
+
+@case
+def hydra_int_not_a_number(tmp):
+    return config(tmp, ["train.max_iterations=abc"], "train.max_iterations", "'abc'", "Integer")
+
+
+@case
+def hydra_unknown_group_option(tmp):
+    return config(tmp, ["motion=jog"], "motion=jog", "no motion 'jog'", "run, walk")
+
+
+@case
+def hydra_unknown_top_level_key(tmp):
+    return config(tmp, ["+learning_rate=3"], "learning_rate: unknown key", "ppo")
+
+
+@case
+def hydra_override_syntax(tmp):
+    return config(tmp, ["train.max_iterations=["], "train.max_iterations=[", "cannot parse")
+
+
+@case
+def hydra_list_for_a_number(tmp):
+    return config(tmp, ["ppo.gamma=[1,2]"], "ppo.gamma")
+
+
+# A run directory holding a run: refused unless resumed or overwritten; nothing in it changes.
+def _previous_run(tmp) -> Path:
+    run_dir = tmp / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "checkpoints" / "model_2.pt").write_bytes(b"checkpoint of the first run")
+    (run_dir / "checkpoints" / "latest").write_text("model_2.pt\n")
+    (run_dir / "metrics.csv").write_text("iteration,loss\n1,0.5\n2,0.4\n")
+    (run_dir / ".hydra").mkdir()
+    (run_dir / ".hydra" / "config.yaml").write_text("first: run\n")
+    return run_dir
+
+
+@case
+def run_dir_holds_a_run(tmp):
+    run_dir = _previous_run(tmp)
+    case_ = train(tmp, [], ["hydra.run.dir", "already holds a run", "checkpoints/", "metrics.csv",
+                            "train.resume=true", "train.overwrite=true"])
+    case_.outputs, case_.unchanged = [], [run_dir]
+    return case_
+
+
+@case
+def run_dir_holds_metrics_only(tmp):
+    run_dir = tmp / "run"
+    run_dir.mkdir()
+    (run_dir / "metrics.csv").write_text("iteration,loss\n1,0.5\n")
+    case_ = train(tmp, [], ["already holds a run", "metrics.csv"])
+    case_.outputs, case_.unchanged = [], [run_dir]
+    return case_
+
+
+@case
+def resume_path_missing(tmp):
+    return config(tmp, [f"train.resume={tmp / 'old' / 'model_9.pt'}"], "train.resume", "model_9.pt",
+                  "does not exist")
+
+
+# Checkpoint pointers
+@case
+def checkpoint_latest_file_dangling(tmp):
+    checkpoints = tmp / "old_run" / "checkpoints"
+    checkpoints.mkdir(parents=True)
+    (checkpoints / "latest").write_text("model_7.pt\n")
+    run_dir = tmp / "eval"
+    return Case([f"checkpoint={checkpoints / 'latest'}", f"hydra.run.dir={run_dir}", "train.device=cpu"],
+                ["latest", "model_7.pt", "does not exist"], entry="evaluate", outputs=[run_dir / "rollout.usdc"])
+
+
+@case
+def checkpoint_latest_not_text(tmp):
+    checkpoints = tmp / "old_run" / "checkpoints"
+    checkpoints.mkdir(parents=True)
+    (checkpoints / "latest").write_bytes(b"\xff\xfe\x00model")
+    run_dir = tmp / "eval"
+    return Case([f"checkpoint={checkpoints / 'latest'}", f"hydra.run.dir={run_dir}", "train.device=cpu"],
+                ["latest", "unreadable pointer file"], entry="evaluate", outputs=[run_dir / "rollout.usdc"])
+
+
+# Bodies: negative values after a flag, the reachable range, an existing output left alone.
+@case
+def betas_negative_out_of_range(tmp):
+    return body(tmp, "--betas", "-5,0", ["betas[0]: -5", "outside the supported range -4.2 to 7"])
+
+
+@case
+def betas_negative_nan(tmp):
+    return body(tmp, "--betas", "-nan,1", ["betas[0]", "not finite"])
+
+
+@case
+def height_tall_unreachable(tmp):
+    return body(tmp, "--height", "2.5", "--mass", "90", "--gender", "female",
+                ["height/mass", "2.5", "reachable for female: stature 1.33-2.11 m"])
+
+
+@case
+def height_negative_after_flag(tmp):
+    return body(tmp, "--height", "-1.7", "--mass", "70", ["height", "-1.7", "positive"])
+
+
+@case
+def body_bad_input_keeps_existing_json(tmp):
+    out = tmp / "out" / "body.json"
+    out.parent.mkdir()
+    out.write_text('{"previous": "document"}\n')
+    return Case(["body", "--betas", "nan,0", "--json", str(out)], ["betas[0]", "not finite"], unchanged=[out])
+
+
+@case
+def body_bad_input_keeps_symlink_target(tmp):
+    target = tmp / "real" / "body.json"
+    target.parent.mkdir()
+    target.write_text('{"previous": "document"}\n')
+    link = tmp / "link.json"
+    link.symlink_to(target)
+    return Case(["body", "--height", "1.7", "--mass", "400", "--json", str(link)], ["outside the shape space"],
+                unchanged=[target])
+
+
 # ------------------------------------------------------------------------------------------------ runner
 def _clean_env() -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("HYDRA_FULL_ERROR", "SHAPEVERSE_DEBUG")}
@@ -616,24 +952,34 @@ def _leftovers(path: Path) -> list[Path]:
     return found
 
 
+def _snapshot(paths: list[Path]) -> dict:
+    """Bytes and modification time of every file under ``paths``."""
+    state = {}
+    for path in paths:
+        for file in [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file()):
+            state[file] = (file.read_bytes(), file.stat().st_mtime_ns)
+        if path.is_dir():
+            state[path] = sorted(p.name for p in path.iterdir())
+    return state
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_bad_input(name, tmp_path):
     c = CASES[name](tmp_path)
+    before = _snapshot(c.unchanged)
     result = run_case(c)
     stderr = result.stderr
     assert result.returncode != 0, f"exit 0 for {c.argv}\nstdout: {result.stdout}\nstderr: {stderr}"
     assert "Traceback" not in stderr, stderr
-    if c.entry == "cli" or "Set the environment variable HYDRA_FULL_ERROR" not in stderr:
-        # Our own errors: exit 2 and exactly one line starting with "error:".
-        errors = [line for line in stderr.splitlines() if line.startswith("error: ")]
-        assert result.returncode == 2 and len(errors) == 1, stderr
-        message = errors[0]
-    else:
-        message = stderr  # hydra's own composition error, several lines
+    # Exit 2 and exactly one line starting with "error:" (hydra's own composition errors included).
+    errors = [line for line in stderr.splitlines() if line.startswith("error: ")]
+    assert result.returncode == 2 and len(errors) == 1, stderr
+    message = errors[0]
     for text in c.expect:
         assert text in message, f"{text!r} not in: {message}"
     for output in c.outputs:
         assert not _leftovers(output), f"{output} left behind"
+    assert _snapshot(c.unchanged) == before, f"{c.unchanged} changed"
 
 
 # ------------------------------------------------------------------------------------- controls, debug
@@ -713,3 +1059,166 @@ def test_debug_flags_show_tracebacks(tmp_path):
 def test_corpus_size():
     """The corpus the docs report on (docs/RELIABILITY.md): at least 25 subprocess cases."""
     assert len(CASES) >= 25
+
+
+# ------------------------------------------------------------------------------- round 2: valid inputs
+def test_every_config_field_has_a_rule():
+    """validation.RULES covers every field of every schema, so a new field cannot skip validation."""
+    from dataclasses import fields as schema_fields
+
+    from shapeverse_warp.config import GROUPS
+    from shapeverse_warp.validation import RULES
+
+    for group, schema in GROUPS.items():
+        missing = {f.name for f in schema_fields(schema)} - set(RULES.get(group, {}))
+        assert not missing, f"{group}: no validation rule for {sorted(missing)}"
+
+
+def test_hydra_full_error_shows_hydra_message(tmp_path):
+    """HYDRA_FULL_ERROR=1 shows the composition error in full (a traceback) instead of the one line."""
+    c = CASES["hydra_typo_key"](tmp_path)
+    result = run_case(c, env={**_clean_env(), "HYDRA_FULL_ERROR": "1"})
+    assert result.returncode != 0
+    assert "Traceback" in result.stderr and "max_iteration" in result.stderr
+
+
+@pytest.mark.parametrize("argv,expect", [
+    (["--betas", "-0.9,1.7"], {"betas": [-0.9, 1.7]}),
+    (["--height", "1.93", "--mass", "62"], {"height_m": 1.93, "mass_kg": 62.0, "gender": "neutral"}),
+    (["--height", "2.0", "--mass", "100", "--gender", "male"], {"height_m": 2.0, "mass_kg": 100.0}),
+    (["--height", "1.45", "--mass", "33.64", "--gender", "female"], {"height_m": 1.45}),  # BMI 16
+    (["--height", "2.05", "--mass", "189.1", "--gender", "female"], {"height_m": 2.05}),  # BMI 45
+])
+def test_valid_bodies_accepted(argv, expect, tmp_path):
+    """Real adults the first corpus refused (|β| > 3), and negative β after the flag, are accepted; beyond
+    the fitted population with one ``warning:`` line."""
+    out = tmp_path / "body.json"
+    result = run_case(Case(["body", *argv, "--json", str(out)], []))
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr and "error:" not in result.stderr
+    doc = json.loads(out.read_text())
+    for key, value in expect.items():
+        assert doc[key] == pytest.approx(value, abs=2e-3) if isinstance(value, float) else doc[key] == value
+    warned = [line for line in result.stderr.splitlines() if line.startswith("warning: ")]
+    beyond = doc["height_m"] > 1.96 or doc["bmi"] > 38.5 or doc["height_m"] < 1.44
+    assert len(warned) == (1 if beyond else 0), result.stderr
+    if beyond:
+        assert "beyond the fitted population" in warned[0]
+
+
+def test_body_json_through_a_symlink(tmp_path):
+    """``--json LINK`` writes the link's target; the link stays a link."""
+    target = tmp_path / "real" / "body.json"
+    target.parent.mkdir()
+    target.write_text("{}\n")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    result = run_case(Case(["body", "--preset", "large_1", "--json", str(link)], []))
+    assert result.returncode == 0, result.stderr
+    assert link.is_symlink() and json.loads(target.read_text())["name"] == "large_1"
+
+
+def test_atomic_output_long_name_and_symlink(tmp_path):
+    from shapeverse_warp.io.atomic import atomic_output
+
+    name_max = os.pathconf(tmp_path, "PC_NAME_MAX")
+    long = tmp_path / ("a" * (name_max - len(".json")) + ".json")  # the longest legal name
+    with atomic_output(long) as tmp:
+        assert len(tmp.name.encode()) <= name_max and tmp.suffix == ".json"
+        tmp.write_text("{}")
+    assert long.read_text() == "{}"
+    target = tmp_path / "target.usda"
+    target.write_text("old")
+    target.chmod(0o640)
+    link = tmp_path / "link.usda"
+    link.symlink_to(target.name)  # relative link
+    with atomic_output(link) as tmp:
+        assert tmp.suffix == ".usda"
+        tmp.write_text("new")
+    assert link.is_symlink() and target.read_text() == "new" and (target.stat().st_mode & 0o777) == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([long.name, "target.usda", "link.usda"])
+
+
+def test_resolve_checkpoint_follows_latest_file(tmp_path):
+    """``checkpoint=RUN/checkpoints/latest`` (the pointer file itself) names the newest checkpoint."""
+    from shapeverse_warp.rl.runner import resolve_checkpoint
+
+    checkpoints = tmp_path / "checkpoints"
+    checkpoints.mkdir()
+    (checkpoints / "model_4.pt").write_bytes(b"x")
+    (checkpoints / "latest").write_text("model_4.pt\n")
+    for given in (checkpoints / "latest", checkpoints, tmp_path):
+        assert resolve_checkpoint(given) == checkpoints / "model_4.pt"
+
+
+# --------------------------------------------------------------------- round 2: signals and run directories
+TINY_RUN = ["+experiment=average", "train.device=cpu", "train.num_envs=2", "ppo.num_steps_per_env=8",
+            "ppo.num_mini_batches=2", "train.evaluate_at_end=false", "train.progress_bar=false", "train.init=scratch"]
+
+
+def _metrics_iterations(run_dir: Path) -> list[int]:
+    import csv
+
+    with open(run_dir / "metrics.csv", newline="") as file:
+        return [int(float(row["iteration"])) for row in csv.DictReader(file)]
+
+
+@pytest.mark.parametrize("signum,status", [(2, 130), (15, 143)])
+def test_signal_saves_a_checkpoint_and_exits(signum, status, tmp_path):
+    """SIGINT / SIGTERM during training: the current iteration finishes, a checkpoint of it is saved and
+    named by ``latest``, one ``interrupted:`` line, exit 130 / 143; the run then resumes from it."""
+    import signal as signal_module
+    import time
+
+    import torch
+
+    run_dir = tmp_path / "run"
+    command = [sys.executable, str(REPO / "train.py"), *TINY_RUN, f"hydra.run.dir={run_dir}",
+               "train.max_iterations=500", "train.save_interval=1000"]
+    process = subprocess.Popen(command, cwd=REPO, env=_clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    try:
+        deadline = time.time() + TIMEOUT_S
+        while time.time() < deadline and process.poll() is None:
+            if (run_dir / "metrics.csv").is_file() and len(_metrics_iterations(run_dir)) >= 2:
+                break
+            time.sleep(0.2)
+        assert process.poll() is None, process.communicate()
+        process.send_signal(signum)
+        _, stderr = process.communicate(timeout=TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == status, stderr
+    assert "Traceback" not in stderr, stderr
+    lines = [line for line in stderr.splitlines() if line.startswith(("interrupted:", "error:"))]
+    name = signal_module.Signals(signum).name
+    assert len(lines) == 1 and lines[0].startswith(f"interrupted: stopped by {name}"), stderr
+    latest = (run_dir / "checkpoints" / "latest").read_text().strip()
+    iteration = int(latest.removeprefix("model_").removesuffix(".pt"))
+    assert latest in lines[0] and _metrics_iterations(run_dir)[-1] == iteration
+    data = torch.load(run_dir / "checkpoints" / latest, weights_only=True)
+    assert data["iteration"] == iteration
+    if signum == 2:
+        # A second fresh run in this directory is refused; train.resume=true continues it.
+        again = subprocess.run(command, cwd=REPO, env=_clean_env(), capture_output=True, text=True,
+                               timeout=TIMEOUT_S)
+        assert again.returncode == 2 and "already holds a run" in again.stderr
+        resumed = subprocess.run([*command[:-2], f"train.max_iterations={iteration + 1}", "train.resume=true"],
+                                 cwd=REPO, env=_clean_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
+        assert resumed.returncode == 0, resumed.stderr
+        assert _metrics_iterations(run_dir) == list(range(1, iteration + 2))
+
+
+def test_overwrite_replaces_the_previous_run(tmp_path):
+    """``train.overwrite=true`` removes the earlier run's checkpoints, metrics and events, then trains."""
+    run_dir = _previous_run(tmp_path)
+    (run_dir / "events.out.tfevents.1.host.0").write_bytes(b"old events")
+    (run_dir / "checkpoints" / "model_9.pt").write_bytes(b"old")
+    command = [sys.executable, str(REPO / "train.py"), *TINY_RUN, f"hydra.run.dir={run_dir}",
+               "train.max_iterations=1", "train.overwrite=true"]
+    result = subprocess.run(command, cwd=REPO, env=_clean_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["latest", "model_1.pt"]
+    assert _metrics_iterations(run_dir) == [1]
+    assert not (run_dir / "events.out.tfevents.1.host.0").exists()

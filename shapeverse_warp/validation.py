@@ -1,0 +1,347 @@
+"""Field-by-field validation of a composed configuration, before anything is built or written.
+
+Hydra's schemas check types at composition (``train.max_iterations=abc`` fails there); this module checks
+what a type cannot say: finite values, ranges, choices, list lengths, and settings that only make sense
+together (minibatches no larger than the rollout, an evaluation of at least two frames). Every rule
+names its field (``ppo.num_mini_batches: ...``), and :data:`RULES` has one entry per schema field (a test
+keeps it that way). ``train.py`` and ``evaluate.py`` call :func:`validate_config` before hydra creates the
+run directory (:func:`shapeverse_warp.entry.precheck`) and again inside the job.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from collections.abc import Callable
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from shapeverse_warp.errors import BodyError, ConfigError
+
+SEED_MAX = 2**31 - 1
+"""Largest seed: Warp's random streams take a 32-bit signed seed (the env seed is train.seed + rank)."""
+ENV_MAX = 2**20
+"""Largest number of envs per rank (memory grows linearly; 4096 fill an H100 well)."""
+RANDOM_BETA_MAX = 3.0
+"""Largest ``body.random_beta_max``: β0 and β1 are drawn in ±this, inside the supported box."""
+EXPORT_SECONDS_MAX = 600.0
+"""Longest evaluation rollout [s]: the rollout is kept in memory, frame by frame, for every body."""
+
+
+def _fail(name: str, value, why: str):
+    raise ConfigError(f"{name}: {why}, got {value!r}")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def integer(low: int | None = None, high: int | None = None) -> Callable[[str, Any], None]:
+    """An int (not a bool) in [low, high]."""
+    def check(name, value):
+        if not isinstance(value, int) or isinstance(value, bool):
+            _fail(name, value, "must be an integer")
+        if low is not None and value < low:
+            _fail(name, value, f"must be >= {low}")
+        if high is not None and value > high:
+            _fail(name, value, f"must be <= {high}")
+    return check
+
+
+def number(low: float | None = None, high: float | None = None, low_open: bool = False) -> Callable:
+    """A finite number in [low, high] (``(low, high]`` with ``low_open``)."""
+    def check(name, value):
+        if not _is_number(value):
+            _fail(name, value, "must be a number")
+        if not math.isfinite(value):
+            _fail(name, value, "must be a finite number")
+        if low is not None and (value <= low if low_open else value < low):
+            _fail(name, value, f"must be {'>' if low_open else '>='} {low:g}")
+        if high is not None and value > high:
+            _fail(name, value, f"must be <= {high:g}")
+    return check
+
+
+def positive(high: float | None = None) -> Callable:
+    return number(0.0, high, low_open=True)
+
+
+def boolean(name, value):
+    if not isinstance(value, bool):
+        _fail(name, value, "must be true or false")
+
+
+def choice(*allowed: str) -> Callable:
+    def check(name, value):
+        if value not in allowed:
+            _fail(name, value, f"must be one of {', '.join(allowed)}")
+    return check
+
+
+def text(name, value):
+    if not isinstance(value, str) or not value.strip():
+        _fail(name, value, "must be a non-empty string")
+
+
+def optional(rule: Callable) -> Callable:
+    def check(name, value):
+        if value is not None:
+            rule(name, value)
+    return check
+
+
+def sequence(item: Callable, length: int | None = None, min_length: int = 1, max_length: int | None = None):
+    """A list whose items pass ``item`` (named ``name[i]``)."""
+    def check(name, value):
+        if not isinstance(value, (list, tuple)):
+            _fail(name, value, "must be a list")
+        if length is not None and len(value) != length:
+            _fail(name, value, f"must have {length} values")
+        if len(value) < min_length:
+            _fail(name, value, f"must have at least {min_length} value{'s' if min_length > 1 else ''}")
+        if max_length is not None and len(value) > max_length:
+            _fail(name, value, f"must have at most {max_length} values")
+        for i, entry in enumerate(value):
+            item(f"{name}[{i}]", entry)
+    return check
+
+
+def _device(name, value):
+    if not isinstance(value, str) or not re.fullmatch(r"auto|cpu|cuda(:\d+)?", value):
+        _fail(name, value, "must be auto, cpu, cuda or cuda:N")
+
+
+def _resume(name, value):
+    if isinstance(value, bool) or value is None:
+        return
+    if not isinstance(value, str) or not value.strip():
+        _fail(name, value, "must be false, true or a checkpoint path")
+
+
+def _gains(name, value):
+    if value is None:
+        return
+    from shapeverse_warp.sim.world import DEFAULT_GAINS
+
+    if not isinstance(value, dict):
+        _fail(name, value, f"must be a mapping of joint groups ({', '.join(DEFAULT_GAINS)}) to [kp, kd, limit]")
+    for group, gains in value.items():
+        if group not in DEFAULT_GAINS:
+            raise ConfigError(f"{name}.{group}: unknown joint group; groups are {', '.join(DEFAULT_GAINS)}")
+        sequence(number(0.0), length=3)(f"{name}.{group}", gains)
+
+
+def _usd_path(name, value):
+    text(name, value)
+    if Path(value).suffix not in (".usda", ".usdc", ".usd"):
+        _fail(name, value, "must end in .usda, .usdc or .usd")
+
+
+def _clip(name, value):
+    text(name, value)
+    from shapeverse_warp.motion.loaders import EMBEDDED
+
+    if value not in EMBEDDED and not Path(value).expanduser().exists():
+        _fail(name, value, f"is neither an embedded clip ({', '.join(EMBEDDED)}) nor an existing file")
+
+
+def _bodies(name, value):
+    if not isinstance(value, (list, tuple)) or not value:
+        from shapeverse_warp.body.presets import PRESETS
+
+        _fail(name, value, f"must be a non-empty list of bodies (preset names: {', '.join(PRESETS)}; or "
+                           "dicts with betas, height and mass or bmi, gender)")
+    _resolve(name, list(value))
+
+
+def _base(name, value):
+    _resolve(name, [value])
+
+
+def _resolve(name, specs):
+    from shapeverse_warp.body.select import resolve_bodies
+
+    try:
+        with warnings.catch_warnings():
+            # The job resolves the bodies again and shows the extrapolation warnings then.
+            warnings.simplefilter("ignore")
+            resolve_bodies(specs)
+    except BodyError as exc:
+        message = str(exc)
+        if name == "body.base":
+            message = message.replace("bodies[0].", "").replace("bodies[0]: ", "")
+            raise ConfigError(f"body.base: {message}") from None
+        if message.startswith("bodies"):
+            raise ConfigError(f"body.{message}") from None
+        for index, spec in enumerate(specs):  # the message does not say which body: find it
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    resolve_bodies([spec])
+            except BodyError:
+                raise ConfigError(f"{name}[{index}]: {message}") from None
+        raise ConfigError(f"{name}: {message}") from None
+
+
+def _finetune(name, value):
+    if not isinstance(value, dict):
+        _fail(name, value, "must be a mapping of ppo settings")
+    for key, entry in value.items():
+        if key not in RULES["ppo"]:
+            raise ConfigError(f"{name}.{key}: not a ppo setting; ppo has {', '.join(sorted(RULES['ppo']))}")
+        RULES["ppo"][key](f"{name}.{key}", entry)
+
+
+def _anything(name, value):
+    pass
+
+
+def _unit(name, value):
+    if _is_number(value):
+        positive()(name, value)
+    else:
+        text(name, value)
+
+
+AXES = ("x", "y", "z", "-x", "-y", "-z")
+
+
+_LR = number(0.0, 1.0, low_open=True)
+_HIDDEN = sequence(integer(1, 16384), min_length=1, max_length=16)
+
+RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
+    "body": {
+        "bodies": _bodies, "base": _base, "random_count": integer(0, ENV_MAX),
+        "random_beta_max": number(0.0, RANDOM_BETA_MAX), "random_seed": integer(0, SEED_MAX),
+        "preset_fraction": number(0.0, 1.0),
+    },
+    # The motion loaders check the file options in detail (naming the file); here: their types.
+    "motion": {
+        "clip": _clip, "unit": optional(_unit), "up": optional(choice(*AXES)), "forward": optional(choice(*AXES)),
+        "joint_map": _anything,
+    },
+    "sim": {
+        "fps": number(1.0, 1000.0), "substeps": integer(1, 100), "solver": choice("mujoco_warp", "mujoco_c"),
+        "iterations": integer(1, 1000), "ls_iterations": integer(0, 1000),
+        "integrator": choice("implicitfast", "implicit", "euler", "rk4", "discrete"),
+        "cone": choice("pyramidal", "elliptic"),
+        "friction": number(0.0, 10.0), "armature": number(0.0, 10.0), "self_collision": boolean,
+        "revolute_as_spherical": boolean, "nconmax": optional(integer(1, 10**7)),
+        "njmax": optional(integer(1, 10**7)), "use_graph": boolean,
+    },
+    "control": {
+        "gains": _gains, "scale_with_subtree_mass": boolean, "damping_in_solver": boolean,
+        "action_scale": positive(10.0), "action_clip": positive(100.0), "gravity_compensation": boolean,
+        "clamp_targets_to_limits": boolean, "interpolate_reference": boolean,
+    },
+    "reward": {
+        "weights": sequence(number(0.0, 1e3), length=4), "scales": sequence(positive(1e6), length=4),
+        "energy_k": number(0.0, 1.0), "theta_scale": number(0.0, 1e3), "theta_max": number(0.0, 1.0),
+        "theta_sample_probability": number(0.0, 1.0),
+    },
+    "env": {
+        "num_envs": integer(1, ENV_MAX), "max_episode_length": integer(1, 10**9), "early_termination": boolean,
+        "pelvis_fraction": number(0.0, 1.0), "head_fraction": number(0.0, 1.0), "contact_height": number(0.0, 0.5),
+        "tracking_threshold": positive(100.0), "velocity_bound": positive(1e6), "random_start": boolean,
+        "seed": integer(0, SEED_MAX), "use_graph": boolean, "observe_theta": boolean,
+    },
+    "ppo": {
+        "num_steps_per_env": integer(1, 100_000), "num_learning_epochs": integer(1, 1000),
+        "num_mini_batches": integer(1), "learning_rate": _LR, "schedule": choice("adaptive", "fixed"),
+        "desired_kl": positive(100.0), "min_learning_rate": _LR, "max_learning_rate": _LR,
+        "gamma": number(0.0, 1.0), "lam": number(0.0, 1.0), "clip_param": positive(10.0),
+        "use_clipped_value_loss": boolean, "value_loss_coef": number(0.0, 1e6), "entropy_coef": number(0.0, 1e3),
+        "max_grad_norm": positive(1e6), "advantage_normalization": choice("batch", "minibatch", "none"),
+        "bootstrap_time_outs": boolean, "init_noise_std": positive(10.0), "actor_hidden_dims": _HIDDEN,
+        "critic_hidden_dims": _HIDDEN, "activation": choice("elu", "relu", "tanh", "silu"),
+        "normalize_observations": boolean, "obs_clip": positive(1e6), "max_kl": optional(positive(100.0)),
+    },
+    "train": {
+        "max_iterations": integer(1, 10**9), "seed": integer(0, SEED_MAX), "device": _device,
+        "num_envs": integer(1, ENV_MAX), "resume": _resume, "save_interval": integer(1), "distributed": boolean,
+        "progress_bar": boolean, "evaluate_at_end": boolean, "overwrite": boolean, "init": text,
+        "finetune": _finetune, "keep_checkpoints": integer(0),
+    },
+    "export": {
+        "usd": boolean, "usd_path": _usd_path, "preview": boolean, "report": boolean,
+        "seconds": positive(EXPORT_SECONDS_MAX), "settle_seconds": number(0.0, EXPORT_SECONDS_MAX),
+        "character_spacing_m": number(0.0, 100.0), "ghost": boolean, "start_phases": integer(0, 1000),
+        "phase_seed": integer(0, SEED_MAX), "theta": optional(number(0.0, 1.0)),
+        "theta_sweep": sequence(number(0.0, 1.0), min_length=0, max_length=100), "random_bodies": integer(0, 1000),
+        "random_seed": integer(0, SEED_MAX),
+    },
+}
+"""group -> field -> check(name, value); a check raises ConfigError naming the field."""
+
+TOP_LEVEL = {"checkpoint": optional(text)}
+
+
+def _plain(cfg: DictConfig, key: str):
+    """The resolved value of ``key``; an interpolation that cannot be resolved is a ConfigError."""
+    try:
+        node = OmegaConf.select(cfg, key, throw_on_missing=True)
+        return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+    except ConfigError:
+        raise
+    except Exception as exc:  # omegaconf raises several types for bad interpolations and missing values
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ConfigError(f"{key}: cannot resolve the value ({first})") from None
+
+
+def _check_together(values: dict[str, dict[str, Any]], purpose: str) -> None:
+    """Settings that are valid alone but not together."""
+    ppo, env, export, train = values["ppo"], values["env"], values["export"], values["train"]
+    for prefix, settings in (("ppo", ppo), ("train.finetune", {**ppo, **(train.get("finetune") or {})})):
+        if settings["min_learning_rate"] > settings["max_learning_rate"]:
+            raise ConfigError(f"{prefix}.min_learning_rate: {settings['min_learning_rate']:g} is above "
+                              f"{prefix}.max_learning_rate {settings['max_learning_rate']:g}")
+        samples = settings["num_steps_per_env"] * env["num_envs"]
+        if settings["num_mini_batches"] > samples:
+            raise ConfigError(
+                f"{prefix}.num_mini_batches: {settings['num_mini_batches']} minibatches of a rollout of {samples} "
+                f"samples (ppo.num_steps_per_env {settings['num_steps_per_env']} x env.num_envs {env['num_envs']}) "
+                f"would leave some empty; use at most {samples}")
+    if purpose == "evaluate" or train["evaluate_at_end"]:
+        # (A rollout shorter than export.settle_seconds is allowed: the report then has tracking but no gait.)
+        frames = export["seconds"] * values["sim"]["fps"]
+        if frames < 2:
+            raise ConfigError(f"export.seconds: {export['seconds']:g} s is {frames:.2g} frames at sim.fps "
+                              f"{values['sim']['fps']:g}; at least 2 frames are needed")
+    if train["overwrite"] and train["resume"] not in (False, None, "false", "False", ""):
+        raise ConfigError("train.overwrite: true together with train.resume; resume continues the run in the "
+                          "directory, overwrite replaces it: choose one")
+
+
+def validate_config(cfg: DictConfig, purpose: str = "train") -> None:
+    """Check every field of a composed config (``purpose``: "train" or "evaluate").
+
+    Raises:
+        ConfigError: the first field at fault, named (``group.key: why, got value``).
+    """
+    from shapeverse_warp.config import GROUPS
+
+    known = {f.name for f in fields(__import__("shapeverse_warp.config", fromlist=["Config"]).Config)}
+    unknown = sorted(set(cfg.keys()) - known - {"hydra"})
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown key; the configuration has {', '.join(sorted(known))}")
+    values: dict[str, dict[str, Any]] = {}
+    for group, schema in GROUPS.items():
+        rules = RULES.get(group, {})
+        node = _plain(cfg, group) or {}
+        schema_keys = {f.name for f in fields(schema)}
+        extra = sorted(set(node) - schema_keys)
+        if extra:
+            raise ConfigError(f"{group}.{extra[0]}: unknown key; {group} has {', '.join(sorted(schema_keys))}")
+        for key in sorted(schema_keys):
+            if key in rules and key in node:
+                rules[key](f"{group}.{key}", node[key])
+        values[group] = node
+    for key, rule in TOP_LEVEL.items():
+        rule(key, _plain(cfg, key))
+    defaults = {"overwrite": False, "resume": False, "evaluate_at_end": True, "finetune": {}}
+    values["train"] = {**defaults, **values["train"]}
+    _check_together(values, purpose)
