@@ -12,9 +12,8 @@ import importlib
 import os
 import re
 import sys
-import warnings
 
-from shapeverse_warp.errors import ShapeverseError
+from shapeverse_warp.errors import ShapeverseError, one_line_warnings
 
 # Modules that provide subcommands, in help order. A module that is absent is skipped, so the CLI works
 # while parts of the package are being built.
@@ -95,25 +94,6 @@ def join_negative_values(argv: list[str], options: set[str]) -> list[str]:
         out.append(arg)
         index += 1
     return out
-
-
-def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"warning: {message}", file=sys.stderr if file is None else file)
-
-
-def one_line_warnings() -> None:
-    """Print the package's own warnings as one ``warning: ...`` line (others keep Python's format)."""
-    from shapeverse_warp.errors import ShapeverseWarning
-
-    default = warnings.showwarning
-
-    def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, ShapeverseWarning):
-            _one_line_warning(message, category, filename, lineno, file, line)
-        else:
-            default(message, category, filename, lineno, file, line)
-
-    warnings.showwarning = show
 
 
 def main(argv: list[str] | None = None) -> int:

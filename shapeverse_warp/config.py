@@ -6,14 +6,16 @@ experiment files (``conf/experiment/*.yaml``, ``# @package _global_``) override 
 in hydra's ConfigStore as ``<group>/schema`` and are the base of each group's default file, so unknown
 keys and wrong types fail at composition with hydra's error naming the key.
 
-The sim, control, reward, env and ppo schemas are generated from the runtime settings classes
-(:func:`schema_of`), so a default lives in one place.
+The sim, control, reward, env and ppo schemas are generated from the runtime settings classes of
+:mod:`shapeverse_warp.settings` (:func:`schema_of`), so a default lives in one place; :func:`settings`
+turns a composed config back into those classes.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import logging
 import re
 import types
 import typing
@@ -23,10 +25,8 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from shapeverse_warp.env.imitation_env import EnvConfig, RewardConfig
 from shapeverse_warp.errors import ConfigError
-from shapeverse_warp.rl.ppo import PPOConfig
-from shapeverse_warp.sim.world import ControlConfig, SimConfig
+from shapeverse_warp.settings import ControlConfig, EnvConfig, PPOConfig, RewardConfig, SimConfig
 
 
 @dataclass
@@ -177,11 +177,13 @@ GROUPS = {
 
 
 def _cuda_available() -> bool:
+    import os
+
     import warp as wp
 
-    from shapeverse_warp.entry import quiet_warp
-
-    quiet_warp()
+    # Warp's banner would interleave with hydra's output (the entry points silence it the same way).
+    if os.environ.get("SHAPEVERSE_VERBOSE") != "1":
+        wp.config.log_level = logging.WARNING
     wp.init()
     return wp.is_cuda_available()
 
@@ -231,3 +233,39 @@ def check_groups(cfg: DictConfig) -> None:
         unknown = sorted(set(cfg[group].keys()) - known)
         if unknown:
             raise ConfigError(f"{group}.{unknown[0]}: unknown key; {group} has {', '.join(sorted(known))}")
+
+
+def settings(cfg: DictConfig, finetune: bool = False) -> dict:
+    """Runtime settings objects from a composed config (ConfigError for a key no schema has); with
+    ``finetune``, ``train.finetune`` is applied on top of ``ppo``."""
+    check_groups(cfg)
+
+    def plain(node):
+        return OmegaConf.to_container(node, resolve=True)
+
+    ppo = plain(cfg.ppo)
+    if finetune:
+        overrides = plain(cfg.train.finetune) or {}
+        unknown = sorted(set(overrides) - set(ppo))
+        if unknown:
+            raise ConfigError(f"train.finetune.{unknown[0]}: not a ppo setting; ppo has {', '.join(sorted(ppo))}")
+        ppo.update(overrides)
+    reward = plain(cfg.reward)
+    finetune_overrides = overrides if finetune else {}
+    return {
+        "sim": SimConfig(**plain(cfg.sim)),
+        "control": ControlConfig(**plain(cfg.control)),
+        "reward": RewardConfig(**{**reward, "weights": tuple(reward["weights"]), "scales": tuple(reward["scales"])}),
+        "env": EnvConfig(**plain(cfg.env)),
+        "ppo": PPOConfig(**ppo),
+        "ppo_finetune": finetune_overrides,
+    }
+
+
+def run_body_specs(cfg: DictConfig) -> list:
+    """The bodies of a run: ``body.bodies`` plus ``body.random_count`` random ones."""
+    from shapeverse_warp.body.select import population_specs
+
+    body = cfg.body
+    return population_specs(OmegaConf.to_container(body.bodies, resolve=True), int(body.random_count),
+                            float(body.random_beta_max), int(body.random_seed), float(body.preset_fraction))

@@ -201,7 +201,7 @@ def precheck(argv: list[str], config_dir: Path, purpose: str) -> None:
 
 def run_main(main, argv: list[str], config_dir: Path, purpose: str) -> int:
     """``precheck``, then the hydra ``main`` with SIGINT/SIGTERM handled; returns the exit status."""
-    from shapeverse_warp.cli import one_line_warnings
+    from shapeverse_warp.errors import one_line_warnings
     from shapeverse_warp.signals import graceful_stop
 
     one_line_warnings()

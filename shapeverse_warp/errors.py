@@ -1,5 +1,8 @@
 """Errors users see. Each names the file, field and value at fault; the CLI prints them in one line."""
 
+import sys
+import warnings
+
 
 class ShapeverseError(Exception):
     """Base class of every error the package raises for bad input; the CLI exits non-zero on it."""
@@ -38,3 +41,20 @@ class ShapeverseWarning(UserWarning):
 class ShapeExtrapolationWarning(ShapeverseWarning):
     """A body outside the population the shape space was fitted on: valid, but its capsules come from
     extrapolating the regression."""
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
+def one_line_warnings() -> None:
+    """Print the package's own warnings as one ``warning: ...`` line (others keep Python's format)."""
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, ShapeverseWarning):
+            _one_line_warning(message, category, filename, lineno, file, line)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show

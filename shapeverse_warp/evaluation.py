@@ -206,8 +206,8 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
 def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview, report and
     ``evaluation.json`` into ``out_dir``. Returns the checkpoint, bodies, per-body table and outputs."""
+    from shapeverse_warp.env.factory import build_env
     from shapeverse_warp.rl.runner import load_policy, resolve_checkpoint
-    from shapeverse_warp.training import build_env
 
     out_dir = Path(out_dir)
     device = resolve_device(cfg.train.device)

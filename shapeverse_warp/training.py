@@ -8,67 +8,15 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from shapeverse_warp.config import check_groups, resolve_device
-from shapeverse_warp.env.factory import make_env
-from shapeverse_warp.env.imitation_env import EnvConfig, ImitationEnv, RewardConfig
+from shapeverse_warp.config import resolve_device, run_body_specs, settings
+from shapeverse_warp.env.factory import build_env
 from shapeverse_warp.errors import ConfigError
-from shapeverse_warp.rl.ppo import PPOConfig
-from shapeverse_warp.sim.world import ControlConfig, SimConfig
+
+__all__ = ["build_env", "init_source", "run_body_specs", "run_training", "settings"]
 
 log = logging.getLogger("shapeverse_warp")
-
-
-def settings(cfg: DictConfig, finetune: bool = False) -> dict:
-    """Runtime settings objects from a composed config (ConfigError for a key no schema has); with
-    ``finetune``, ``train.finetune`` is applied on top of ``ppo``."""
-    check_groups(cfg)
-
-    def plain(node):
-        return OmegaConf.to_container(node, resolve=True)
-
-    ppo = plain(cfg.ppo)
-    if finetune:
-        overrides = plain(cfg.train.finetune) or {}
-        unknown = sorted(set(overrides) - set(ppo))
-        if unknown:
-            raise ConfigError(f"train.finetune.{unknown[0]}: not a ppo setting; ppo has {', '.join(sorted(ppo))}")
-        ppo.update(overrides)
-    reward = plain(cfg.reward)
-    finetune_overrides = overrides if finetune else {}
-    return {
-        "sim": SimConfig(**plain(cfg.sim)),
-        "control": ControlConfig(**plain(cfg.control)),
-        "reward": RewardConfig(**{**reward, "weights": tuple(reward["weights"]), "scales": tuple(reward["scales"])}),
-        "env": EnvConfig(**plain(cfg.env)),
-        "ppo": PPOConfig(**ppo),
-        "ppo_finetune": finetune_overrides,
-    }
-
-
-def run_body_specs(cfg: DictConfig) -> list:
-    """The bodies of a run: ``body.bodies`` plus ``body.random_count`` random ones."""
-    from shapeverse_warp.body.select import population_specs
-
-    body = cfg.body
-    return population_specs(OmegaConf.to_container(body.bodies, resolve=True), int(body.random_count),
-                            float(body.random_beta_max), int(body.random_seed), float(body.preset_fraction))
-
-
-def build_env(cfg: DictConfig, device: str, body_specs=None, **env_overrides) -> ImitationEnv:
-    """The imitation env a config describes (optionally other bodies / env settings, e.g. for evaluation)."""
-    s = settings(cfg)
-    env_cfg = s["env"]
-    for key, value in env_overrides.items():
-        setattr(env_cfg, key, value)
-    specs = run_body_specs(cfg) if body_specs is None else body_specs
-    base = OmegaConf.to_container(cfg.body, resolve=True)["base"]
-    from shapeverse_warp.body.select import resolve_bodies
-
-    motion = OmegaConf.to_container(cfg.motion, resolve=True)  # clip and loader options (unit, up, ...)
-    return make_env(specs, motion, env_cfg, s["reward"], s["sim"], s["control"], device=device,
-                    base=resolve_bodies([base]))
 
 
 def _resume_target(cfg: DictConfig, run_dir: Path) -> Path | None:

@@ -6,13 +6,15 @@ import warnings
 from functools import lru_cache
 
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
 
 from shapeverse_warp.body.presets import PRESETS
 from shapeverse_warp.body.select import resolve_bodies
 from shapeverse_warp.body.shape_space import default_shape_space
-from shapeverse_warp.env.imitation_env import EnvConfig, ImitationEnv, RewardConfig, shape_features
+from shapeverse_warp.config import run_body_specs, settings
+from shapeverse_warp.env.imitation_env import ImitationEnv, shape_features
 from shapeverse_warp.motion.loaders import load_motion
-from shapeverse_warp.sim.world import ControlConfig, SimConfig
+from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, SimConfig
 
 BASE_PRESET = "base"
 
@@ -79,4 +81,17 @@ def make_env(body_specs, motion, env_cfg: EnvConfig, reward_cfg: RewardConfig | 
     )
 
 
-__all__ = ["make_env", "population_shape_statistics", "tile_bodies", "base_body", "PRESETS"]
+__all__ = ["build_env", "make_env", "population_shape_statistics", "tile_bodies", "base_body", "PRESETS"]
+
+
+def build_env(cfg: DictConfig, device: str, body_specs=None, **env_overrides) -> ImitationEnv:
+    """The imitation env a config describes (optionally other bodies / env settings, e.g. for evaluation)."""
+    s = settings(cfg)
+    env_cfg = s["env"]
+    for key, value in env_overrides.items():
+        setattr(env_cfg, key, value)
+    specs = run_body_specs(cfg) if body_specs is None else body_specs
+    base = OmegaConf.to_container(cfg.body, resolve=True)["base"]
+    motion = OmegaConf.to_container(cfg.motion, resolve=True)  # clip and loader options (unit, up, ...)
+    return make_env(specs, motion, env_cfg, s["reward"], s["sim"], s["control"], device=device,
+                    base=resolve_bodies([base]))

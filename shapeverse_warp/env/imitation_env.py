@@ -15,8 +15,6 @@ retargeting kernel) on the simulation device; torch sees zero-copy views of the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 import warp as wp
@@ -27,86 +25,17 @@ from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import imitation as ki
 from shapeverse_warp.motion.clip import MotionClip
 from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState
-from shapeverse_warp.sim.world import CharacterWorlds, ControlConfig, SimConfig
+from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, SimConfig
+from shapeverse_warp.sim.world import CharacterWorlds
+
+__all__ = ["REWARD_TERMS", "TERMINATION_CAUSES", "EnvConfig", "ImitationEnv", "RewardConfig", "shape_features",
+           "shape_state", "theta_of"]
 
 REWARD_TERMS = ("pose", "velocity", "end_effector", "com", "imitation", "energy", "theta", "total")
 """Columns of ``ImitationEnv.reward_terms`` (and the keys logged as ``reward/<term>``)."""
 
 TERMINATION_CAUSES = ("fall", "contact", "tracking", "time_out", "invalid")
 """Termination cause codes 1..5 (0 = running), logged as ``termination/<cause>``."""
-
-
-@dataclass
-class RewardConfig:
-    """Reward settings (hydra group ``reward``).
-
-    Attributes:
-        weights: w_p, w_v, w_e, w_c of the imitation reward R_i.
-        scales: exponent scales of r_p, r_v, r_e, r_c (DeepMimic: 2, 0.1, 40, 10).
-        energy_k: k in R_e = exp(-k Σ_J ‖m_J τ_J‖²) [1/(kg N m)²]; calibrated so that PD tracking of the
-            walk by the base body gives R_e ≈ 0.5 (scripts/calibrate_energy_k.py, docs/REWARD.md).
-        theta_scale: θ = min(theta_max, theta_scale · ‖β − β_base‖) (β in population standard
-            deviations; with 0.25 and theta_max 1, θ reaches 1 at ‖Δβ‖ = 4, the corners of |β| ≤ 3).
-        theta_max: upper bound of θ.
-        theta_sample_probability: the θ-conditioned mode's distribution: at every reset an env's θ is,
-            with this probability, a uniform draw in [0, 1), else its body's shape θ (0: always the shape
-            θ). Use with ``env.observe_theta`` so the policy knows the trade-off it is rewarded for.
-    """
-
-    weights: tuple = (0.65, 0.1, 0.15, 0.1)
-    scales: tuple = (2.0, 0.1, 40.0, 10.0)
-    # Measured by scripts/calibrate_energy_k.py (base body, walk, root held on the reference, zero actions,
-    # one cycle, 4 substeps, CPU): mean Σ_J ‖m_J τ_J‖² = 6.59e6 (kg N m)², k = ln 2 / mean = 1.05e-7; docs/REWARD.md.
-    energy_k: float = 1.05e-7
-    theta_scale: float = 0.1
-    theta_max: float = 0.5
-    theta_sample_probability: float = 0.0
-
-    def validate(self):
-        if len(self.weights) != 4 or len(self.scales) != 4:
-            raise ConfigError("reward.weights and reward.scales: expected 4 values each (pose, vel, ee, com)")
-        if min(self.weights) < 0 or min(self.scales) < 0:
-            raise ConfigError(f"reward: weights and scales must be >= 0, got {self.weights}, {self.scales}")
-        if not (0.0 <= self.theta_max <= 1.0):
-            raise ConfigError(f"reward.theta_max: must lie in [0, 1], got {self.theta_max}")
-        if not (0.0 <= self.theta_sample_probability <= 1.0):
-            raise ConfigError("reward.theta_sample_probability: must lie in [0, 1], "
-                              f"got {self.theta_sample_probability}")
-        if self.energy_k < 0 or self.theta_scale < 0:
-            raise ConfigError("reward.energy_k and reward.theta_scale must be >= 0")
-
-
-@dataclass
-class EnvConfig:
-    """Environment settings (hydra group ``env``).
-
-    Attributes:
-        num_envs: number of environments (one character each).
-        max_episode_length: frames before a time-out.
-        early_termination: end episodes on fall, non-foot contact and tracking failure.
-        pelvis_fraction: fall when the pelvis is below this fraction of standing height.
-        head_fraction: fall when the head is below this fraction of standing height.
-        contact_height: a non-foot capsule whose lowest point is below this height [m] touches the ground.
-        tracking_threshold: mean body-position error [m] that ends an episode (PHC: 0.25).
-        velocity_bound: linear speed [m/s] beyond which a world counts as exploded (angular: 4×).
-        random_start: reset at a random clip phase (else at t = 0).
-        seed: seed of the reset phases.
-        use_graph: capture the whole step in one graph.
-        observe_theta: append the env's θ to the observation (the θ-conditioned mode).
-    """
-
-    num_envs: int = 8
-    max_episode_length: int = 300
-    early_termination: bool = True
-    pelvis_fraction: float = 0.3
-    head_fraction: float = 0.5
-    contact_height: float = 0.005
-    tracking_threshold: float = 0.25
-    velocity_bound: float = 50.0
-    random_start: bool = True
-    seed: int = 0
-    use_graph: bool = True
-    observe_theta: bool = False
 
 
 def shape_state(bodies: BodyBatch, mean: np.ndarray, std: np.ndarray) -> np.ndarray:

@@ -19,107 +19,15 @@ CleanRL's ``target_kl``): a bound on how far one iteration can move the policy, 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 from torch import nn
 
-from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.rl.distributed import DistributedContext
 from shapeverse_warp.rl.networks import ActorCritic
 from shapeverse_warp.rl.storage import RolloutStorage
+from shapeverse_warp.settings import PPOConfig
 
-
-@dataclass
-class PPOConfig:
-    """Every PPO hyperparameter (the schema of the hydra ``ppo`` group).
-
-    Attributes:
-        num_steps_per_env: rollout length per env per iteration (batch = num_steps_per_env · num_envs).
-        num_learning_epochs: passes over the rollout per iteration.
-        num_mini_batches: minibatches per pass.
-        learning_rate: Adam learning rate at the start (and always, with the "fixed" schedule).
-        schedule: "adaptive" (lr from KL) or "fixed".
-        desired_kl: target KL(π_old‖π_new) per minibatch of the adaptive schedule.
-        min_learning_rate: lower bound of the adaptive lr.
-        max_learning_rate: upper bound of the adaptive lr.
-        gamma: discount factor.
-        lam: GAE λ.
-        clip_param: ε of the clipped surrogate and of the value clipping.
-        use_clipped_value_loss: clip the value update around the rollout's value estimates.
-        value_loss_coef: weight of the value loss.
-        entropy_coef: weight of the entropy bonus.
-        max_grad_norm: global gradient-norm clip.
-        advantage_normalization: "batch" (zero mean, unit std over the whole rollout of this rank),
-            "minibatch" (per minibatch) or "none".
-        bootstrap_time_outs: add γ·V(s_reached) to the reward of steps cut by the time limit.
-        init_noise_std: initial σ of the Gaussian policy (action units).
-        actor_hidden_dims: hidden widths of the policy mean MLP.
-        critic_hidden_dims: hidden widths of the value MLP.
-        activation: hidden activation ("elu", "relu", "tanh", "silu").
-        normalize_observations: use the running observation normalizer.
-        obs_clip: normalized observations are clipped to [−obs_clip, obs_clip].
-        max_kl: KL early stop per iteration (None: off); see the module docstring.
-    """
-
-    num_steps_per_env: int = 24
-    num_learning_epochs: int = 5
-    num_mini_batches: int = 4
-    learning_rate: float = 3e-4
-    schedule: str = "adaptive"
-    desired_kl: float = 0.01
-    min_learning_rate: float = 1e-5
-    max_learning_rate: float = 1e-2
-    gamma: float = 0.99
-    lam: float = 0.95
-    clip_param: float = 0.2
-    use_clipped_value_loss: bool = True
-    value_loss_coef: float = 1.0
-    entropy_coef: float = 0.0
-    max_grad_norm: float = 1.0
-    advantage_normalization: str = "batch"
-    bootstrap_time_outs: bool = True
-    init_noise_std: float = 0.3
-    actor_hidden_dims: list[int] = field(default_factory=lambda: [512, 256, 128])
-    critic_hidden_dims: list[int] = field(default_factory=lambda: [512, 256, 128])
-    activation: str = "elu"
-    normalize_observations: bool = True
-    obs_clip: float = 5.0
-    max_kl: float | None = None
-
-    def validate(self) -> PPOConfig:
-        """Raises ConfigError naming the first field that is out of range; returns self."""
-        def bad(name, why):
-            raise ConfigError(f"ppo.{name}: {why}, got {getattr(self, name)!r}")
-
-        for name in ("num_steps_per_env", "num_learning_epochs", "num_mini_batches"):
-            if int(getattr(self, name)) < 1:
-                bad(name, "must be >= 1")
-        for name in ("learning_rate", "min_learning_rate", "max_learning_rate", "clip_param",
-                     "init_noise_std", "obs_clip", "max_grad_norm"):
-            if not float(getattr(self, name)) > 0.0:
-                bad(name, "must be > 0")
-        if not self.min_learning_rate <= self.max_learning_rate:
-            bad("min_learning_rate", f"must be <= max_learning_rate ({self.max_learning_rate})")
-        if self.schedule not in ("adaptive", "fixed"):
-            bad("schedule", "must be 'adaptive' or 'fixed'")
-        if self.schedule == "adaptive" and not self.desired_kl > 0.0:
-            bad("desired_kl", "must be > 0 with the adaptive schedule")
-        if not 0.0 <= self.gamma <= 1.0:
-            bad("gamma", "must be in [0, 1]")
-        if not 0.0 <= self.lam <= 1.0:
-            bad("lam", "must be in [0, 1]")
-        if self.advantage_normalization not in ("batch", "minibatch", "none"):
-            bad("advantage_normalization", "must be 'batch', 'minibatch' or 'none'")
-        for name in ("value_loss_coef", "entropy_coef"):
-            if float(getattr(self, name)) < 0.0:
-                bad(name, "must be >= 0")
-        if self.max_kl is not None and not float(self.max_kl) > 0.0:
-            bad("max_kl", "must be > 0 or null")
-        if not self.actor_hidden_dims or not self.critic_hidden_dims:
-            name = "actor_hidden_dims" if not self.actor_hidden_dims else "critic_hidden_dims"
-            bad(name, "must not be empty")
-        return self
+__all__ = ["PPO", "PPOConfig", "gaussian_kl"]
 
 
 def gaussian_kl(mean_old: torch.Tensor, std_old: torch.Tensor, mean_new: torch.Tensor,

@@ -17,8 +17,6 @@ not collide); display offsets belong to the exporters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import warp as wp
 
@@ -39,110 +37,15 @@ from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.kernels import sim_state
 from shapeverse_warp.kernels.reference.math import quat_z_to
+from shapeverse_warp.settings import DEFAULT_GAINS, JOINT_GROUP, ControlConfig, SimConfig
 
-
-@dataclass
-class SimConfig:
-    """Physics settings (hydra group ``sim``).
-
-    Attributes:
-        fps: policy / control rate [Hz].
-        substeps: physics substeps per policy frame.
-        solver: "mujoco_warp" (MuJoCo-Warp on the array device) or "mujoco_c" (MuJoCo C; one world).
-        iterations: constraint solver iterations.
-        ls_iterations: line-search iterations.
-        integrator: MuJoCo integrator ("implicitfast" treats joint damping implicitly).
-        cone: friction cone ("pyramidal" or "elliptic").
-        friction: ground and body sliding friction coefficient.
-        armature: joint armature [kg m^2] added to every actuated DOF.
-        self_collision: collide non-adjacent bodies of one character.
-        revolute_as_spherical: make knees, elbows and toes ball joints.
-        nconmax: contacts per world (None: sized from the character).
-        njmax: constraint rows per world (None: sized from the character).
-        use_graph: capture the substep loop in a Warp graph (CUDA; CPU too where Warp supports it).
-    """
-
-    fps: float = 60.0
-    substeps: int = 4
-    solver: str = "mujoco_warp"
-    iterations: int = 20
-    ls_iterations: int = 10
-    integrator: str = "implicitfast"
-    cone: str = "pyramidal"
-    friction: float = 1.0
-    armature: float = 0.02
-    self_collision: bool = True
-    revolute_as_spherical: bool = False
-    nconmax: int | None = None
-    njmax: int | None = None
-    use_graph: bool = True
+__all__ = ["CharacterWorlds", "ControlConfig", "DEFAULT_GAINS", "HELD_ROOT_ARMATURE", "JOINT_GROUP", "SimConfig",
+           "rest_overlap_pairs"]
 
 
 # Armature of a held root's six DOFs [kg and kg m^2]: ~100x the heaviest body's mass, so a walk's hip torques
 # (hundreds of N m) turn the pelvis by ~1e-6 rad in a substep before the hold re-centres it.
 HELD_ROOT_ARMATURE = 1.0e4
-
-# Anchor PD gains for a 77 kg body (kp [N m/rad], kd [N m s/rad]) and torque limits [N m], by joint group.
-DEFAULT_GAINS = {
-    "leg": (800.0, 80.0, 400.0),
-    "torso": (1000.0, 100.0, 500.0),
-    "arm": (500.0, 50.0, 200.0),
-    "neck": (500.0, 50.0, 150.0),
-    "wrist": (300.0, 30.0, 60.0),
-    "toe": (300.0, 30.0, 80.0),
-}
-
-JOINT_GROUP = {
-    "pelvis": None,
-    "left_hip": "leg", "left_knee": "leg", "left_ankle": "leg", "left_toe": "toe",
-    "right_hip": "leg", "right_knee": "leg", "right_ankle": "leg", "right_toe": "toe",
-    "spine1": "torso", "spine2": "torso", "spine3": "torso", "neck": "neck", "head": "neck",
-    "left_collar": "arm", "left_shoulder": "arm", "left_elbow": "arm", "left_wrist": "wrist",
-    "right_collar": "arm", "right_shoulder": "arm", "right_elbow": "arm", "right_wrist": "wrist",
-}
-
-
-@dataclass
-class ControlConfig:
-    """PD control settings (hydra group ``control``).
-
-    Attributes:
-        gains: group -> (kp, kd, torque_limit) for the base body; groups in ``JOINT_GROUP``.
-        scale_with_subtree_mass: scale kp, kd and limits per joint by m_J / m_J(base body).
-        damping_in_solver: apply the kd term as implicit joint damping in the solver (stable for any kd)
-            instead of explicitly in joint_f; the reported torque includes it either way.
-        action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
-        action_clip: clip raw actions to [-action_clip, action_clip].
-        gravity_compensation: add to every joint the torque that holds its subtree against gravity in the
-            current pose (exact with the root held; off by default: the paper's policy learns to carry its
-            weight).
-        clamp_targets_to_limits: clamp every PD target (reference plus action) into the skeleton's joint
-            limits (rotation-vector components for ball joints, which get no limits in the solver).
-        interpolate_reference: move the PD reference through the frame, from the previous frame's to this
-            frame's (slerp; reached at the last substep), instead of holding the frame's end target for
-            every substep, which leaves moving joints about half a frame behind at any gains.
-    """
-
-    gains: dict | None = None
-    scale_with_subtree_mass: bool = True
-    damping_in_solver: bool = True
-    action_scale: float = 0.5
-    action_clip: float = 1.0
-    gravity_compensation: bool = False
-    clamp_targets_to_limits: bool = True
-    interpolate_reference: bool = True
-
-    def group_gains(self) -> dict:
-        gains = dict(DEFAULT_GAINS)
-        if self.gains:
-            for name, value in self.gains.items():
-                if name not in DEFAULT_GAINS:
-                    raise ConfigError(f"control.gains: unknown joint group {name!r}; groups: {sorted(DEFAULT_GAINS)}")
-                if len(value) != 3 or min(value) < 0:
-                    raise ConfigError(f"control.gains.{name}: expected [kp, kd, torque_limit] >= 0, got {value}")
-                gains[name] = tuple(float(v) for v in value)
-        return gains
-
 
 def _segment_distance(p0, p1, q0, q1) -> float:
     """Closest distance between segments p0-p1 and q0-q1 (sampled; exact enough for filtering)."""

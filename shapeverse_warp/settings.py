@@ -1,0 +1,276 @@
+"""Runtime settings: one dataclass per configuration group, with every default.
+
+The one home of the settings' schemas and defaults. The implementations (``sim.world``, ``env``, ``rl``)
+import their settings from here, and the hydra schemas (:mod:`shapeverse_warp.config`) are generated from
+these classes, so a default lives in one place. Nothing here imports an implementation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from shapeverse_warp.errors import ConfigError
+
+
+@dataclass
+class SimConfig:
+    """Physics settings (hydra group ``sim``).
+
+    Attributes:
+        fps: policy / control rate [Hz].
+        substeps: physics substeps per policy frame.
+        solver: "mujoco_warp" (MuJoCo-Warp on the array device) or "mujoco_c" (MuJoCo C; one world).
+        iterations: constraint solver iterations.
+        ls_iterations: line-search iterations.
+        integrator: MuJoCo integrator ("implicitfast" treats joint damping implicitly).
+        cone: friction cone ("pyramidal" or "elliptic").
+        friction: ground and body sliding friction coefficient.
+        armature: joint armature [kg m^2] added to every actuated DOF.
+        self_collision: collide non-adjacent bodies of one character.
+        revolute_as_spherical: make knees, elbows and toes ball joints.
+        nconmax: contacts per world (None: sized from the character).
+        njmax: constraint rows per world (None: sized from the character).
+        use_graph: capture the substep loop in a Warp graph (CUDA; CPU too where Warp supports it).
+    """
+
+    fps: float = 60.0
+    substeps: int = 4
+    solver: str = "mujoco_warp"
+    iterations: int = 20
+    ls_iterations: int = 10
+    integrator: str = "implicitfast"
+    cone: str = "pyramidal"
+    friction: float = 1.0
+    armature: float = 0.02
+    self_collision: bool = True
+    revolute_as_spherical: bool = False
+    nconmax: int | None = None
+    njmax: int | None = None
+    use_graph: bool = True
+
+
+# Anchor PD gains for a 77 kg body (kp [N m/rad], kd [N m s/rad]) and torque limits [N m], by joint group.
+DEFAULT_GAINS = {
+    "leg": (800.0, 80.0, 400.0),
+    "torso": (1000.0, 100.0, 500.0),
+    "arm": (500.0, 50.0, 200.0),
+    "neck": (500.0, 50.0, 150.0),
+    "wrist": (300.0, 30.0, 60.0),
+    "toe": (300.0, 30.0, 80.0),
+}
+
+JOINT_GROUP = {
+    "pelvis": None,
+    "left_hip": "leg", "left_knee": "leg", "left_ankle": "leg", "left_toe": "toe",
+    "right_hip": "leg", "right_knee": "leg", "right_ankle": "leg", "right_toe": "toe",
+    "spine1": "torso", "spine2": "torso", "spine3": "torso", "neck": "neck", "head": "neck",
+    "left_collar": "arm", "left_shoulder": "arm", "left_elbow": "arm", "left_wrist": "wrist",
+    "right_collar": "arm", "right_shoulder": "arm", "right_elbow": "arm", "right_wrist": "wrist",
+}
+
+
+@dataclass
+class ControlConfig:
+    """PD control settings (hydra group ``control``).
+
+    Attributes:
+        gains: group -> (kp, kd, torque_limit) for the base body; groups in ``JOINT_GROUP``.
+        scale_with_subtree_mass: scale kp, kd and limits per joint by m_J / m_J(base body).
+        damping_in_solver: apply the kd term as implicit joint damping in the solver (stable for any kd)
+            instead of explicitly in joint_f; the reported torque includes it either way.
+        action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
+        action_clip: clip raw actions to [-action_clip, action_clip].
+        gravity_compensation: add to every joint the torque that holds its subtree against gravity in the
+            current pose (exact with the root held; off by default: the paper's policy learns to carry its
+            weight).
+        clamp_targets_to_limits: clamp every PD target (reference plus action) into the skeleton's joint
+            limits (rotation-vector components for ball joints, which get no limits in the solver).
+        interpolate_reference: move the PD reference through the frame, from the previous frame's to this
+            frame's (slerp; reached at the last substep), instead of holding the frame's end target for
+            every substep, which leaves moving joints about half a frame behind at any gains.
+    """
+
+    gains: dict | None = None
+    scale_with_subtree_mass: bool = True
+    damping_in_solver: bool = True
+    action_scale: float = 0.5
+    action_clip: float = 1.0
+    gravity_compensation: bool = False
+    clamp_targets_to_limits: bool = True
+    interpolate_reference: bool = True
+
+    def group_gains(self) -> dict:
+        gains = dict(DEFAULT_GAINS)
+        if self.gains:
+            for name, value in self.gains.items():
+                if name not in DEFAULT_GAINS:
+                    raise ConfigError(f"control.gains: unknown joint group {name!r}; groups: {sorted(DEFAULT_GAINS)}")
+                if len(value) != 3 or min(value) < 0:
+                    raise ConfigError(f"control.gains.{name}: expected [kp, kd, torque_limit] >= 0, got {value}")
+                gains[name] = tuple(float(v) for v in value)
+        return gains
+
+
+@dataclass
+class RewardConfig:
+    """Reward settings (hydra group ``reward``).
+
+    Attributes:
+        weights: w_p, w_v, w_e, w_c of the imitation reward R_i.
+        scales: exponent scales of r_p, r_v, r_e, r_c (DeepMimic: 2, 0.1, 40, 10).
+        energy_k: k in R_e = exp(-k Σ_J ‖m_J τ_J‖²) [1/(kg N m)²]; calibrated so that PD tracking of the
+            walk by the base body gives R_e ≈ 0.5 (scripts/calibrate_energy_k.py, docs/REWARD.md).
+        theta_scale: θ = min(theta_max, theta_scale · ‖β − β_base‖) (β in population standard
+            deviations; with 0.25 and theta_max 1, θ reaches 1 at ‖Δβ‖ = 4, the corners of |β| ≤ 3).
+        theta_max: upper bound of θ.
+        theta_sample_probability: the θ-conditioned mode's distribution: at every reset an env's θ is,
+            with this probability, a uniform draw in [0, 1), else its body's shape θ (0: always the shape
+            θ). Use with ``env.observe_theta`` so the policy knows the trade-off it is rewarded for.
+    """
+
+    weights: tuple = (0.65, 0.1, 0.15, 0.1)
+    scales: tuple = (2.0, 0.1, 40.0, 10.0)
+    # Measured by scripts/calibrate_energy_k.py (base body, walk, root held on the reference, zero actions,
+    # one cycle, 4 substeps, CPU): mean Σ_J ‖m_J τ_J‖² = 6.59e6 (kg N m)², k = ln 2 / mean = 1.05e-7; docs/REWARD.md.
+    energy_k: float = 1.05e-7
+    theta_scale: float = 0.1
+    theta_max: float = 0.5
+    theta_sample_probability: float = 0.0
+
+    def validate(self):
+        if len(self.weights) != 4 or len(self.scales) != 4:
+            raise ConfigError("reward.weights and reward.scales: expected 4 values each (pose, vel, ee, com)")
+        if min(self.weights) < 0 or min(self.scales) < 0:
+            raise ConfigError(f"reward: weights and scales must be >= 0, got {self.weights}, {self.scales}")
+        if not (0.0 <= self.theta_max <= 1.0):
+            raise ConfigError(f"reward.theta_max: must lie in [0, 1], got {self.theta_max}")
+        if not (0.0 <= self.theta_sample_probability <= 1.0):
+            raise ConfigError("reward.theta_sample_probability: must lie in [0, 1], "
+                              f"got {self.theta_sample_probability}")
+        if self.energy_k < 0 or self.theta_scale < 0:
+            raise ConfigError("reward.energy_k and reward.theta_scale must be >= 0")
+
+
+@dataclass
+class EnvConfig:
+    """Environment settings (hydra group ``env``).
+
+    Attributes:
+        num_envs: number of environments (one character each).
+        max_episode_length: frames before a time-out.
+        early_termination: end episodes on fall, non-foot contact and tracking failure.
+        pelvis_fraction: fall when the pelvis is below this fraction of standing height.
+        head_fraction: fall when the head is below this fraction of standing height.
+        contact_height: a non-foot capsule whose lowest point is below this height [m] touches the ground.
+        tracking_threshold: mean body-position error [m] that ends an episode (PHC: 0.25).
+        velocity_bound: linear speed [m/s] beyond which a world counts as exploded (angular: 4×).
+        random_start: reset at a random clip phase (else at t = 0).
+        seed: seed of the reset phases.
+        use_graph: capture the whole step in one graph.
+        observe_theta: append the env's θ to the observation (the θ-conditioned mode).
+    """
+
+    num_envs: int = 8
+    max_episode_length: int = 300
+    early_termination: bool = True
+    pelvis_fraction: float = 0.3
+    head_fraction: float = 0.5
+    contact_height: float = 0.005
+    tracking_threshold: float = 0.25
+    velocity_bound: float = 50.0
+    random_start: bool = True
+    seed: int = 0
+    use_graph: bool = True
+    observe_theta: bool = False
+
+
+@dataclass
+class PPOConfig:
+    """Every PPO hyperparameter (the schema of the hydra ``ppo`` group).
+
+    Attributes:
+        num_steps_per_env: rollout length per env per iteration (batch = num_steps_per_env · num_envs).
+        num_learning_epochs: passes over the rollout per iteration.
+        num_mini_batches: minibatches per pass.
+        learning_rate: Adam learning rate at the start (and always, with the "fixed" schedule).
+        schedule: "adaptive" (lr from KL) or "fixed".
+        desired_kl: target KL(π_old‖π_new) per minibatch of the adaptive schedule.
+        min_learning_rate: lower bound of the adaptive lr.
+        max_learning_rate: upper bound of the adaptive lr.
+        gamma: discount factor.
+        lam: GAE λ.
+        clip_param: ε of the clipped surrogate and of the value clipping.
+        use_clipped_value_loss: clip the value update around the rollout's value estimates.
+        value_loss_coef: weight of the value loss.
+        entropy_coef: weight of the entropy bonus.
+        max_grad_norm: global gradient-norm clip.
+        advantage_normalization: "batch" (zero mean, unit std over the whole rollout of this rank),
+            "minibatch" (per minibatch) or "none".
+        bootstrap_time_outs: add γ·V(s_reached) to the reward of steps cut by the time limit.
+        init_noise_std: initial σ of the Gaussian policy (action units).
+        actor_hidden_dims: hidden widths of the policy mean MLP.
+        critic_hidden_dims: hidden widths of the value MLP.
+        activation: hidden activation ("elu", "relu", "tanh", "silu").
+        normalize_observations: use the running observation normalizer.
+        obs_clip: normalized observations are clipped to [−obs_clip, obs_clip].
+        max_kl: KL early stop per iteration (None: off); see the module docstring.
+    """
+
+    num_steps_per_env: int = 24
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    learning_rate: float = 3e-4
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+    min_learning_rate: float = 1e-5
+    max_learning_rate: float = 1e-2
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip_param: float = 0.2
+    use_clipped_value_loss: bool = True
+    value_loss_coef: float = 1.0
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 1.0
+    advantage_normalization: str = "batch"
+    bootstrap_time_outs: bool = True
+    init_noise_std: float = 0.3
+    actor_hidden_dims: list[int] = field(default_factory=lambda: [512, 256, 128])
+    critic_hidden_dims: list[int] = field(default_factory=lambda: [512, 256, 128])
+    activation: str = "elu"
+    normalize_observations: bool = True
+    obs_clip: float = 5.0
+    max_kl: float | None = None
+
+    def validate(self) -> PPOConfig:
+        """Raises ConfigError naming the first field that is out of range; returns self."""
+        def bad(name, why):
+            raise ConfigError(f"ppo.{name}: {why}, got {getattr(self, name)!r}")
+
+        for name in ("num_steps_per_env", "num_learning_epochs", "num_mini_batches"):
+            if int(getattr(self, name)) < 1:
+                bad(name, "must be >= 1")
+        for name in ("learning_rate", "min_learning_rate", "max_learning_rate", "clip_param",
+                     "init_noise_std", "obs_clip", "max_grad_norm"):
+            if not float(getattr(self, name)) > 0.0:
+                bad(name, "must be > 0")
+        if not self.min_learning_rate <= self.max_learning_rate:
+            bad("min_learning_rate", f"must be <= max_learning_rate ({self.max_learning_rate})")
+        if self.schedule not in ("adaptive", "fixed"):
+            bad("schedule", "must be 'adaptive' or 'fixed'")
+        if self.schedule == "adaptive" and not self.desired_kl > 0.0:
+            bad("desired_kl", "must be > 0 with the adaptive schedule")
+        if not 0.0 <= self.gamma <= 1.0:
+            bad("gamma", "must be in [0, 1]")
+        if not 0.0 <= self.lam <= 1.0:
+            bad("lam", "must be in [0, 1]")
+        if self.advantage_normalization not in ("batch", "minibatch", "none"):
+            bad("advantage_normalization", "must be 'batch', 'minibatch' or 'none'")
+        for name in ("value_loss_coef", "entropy_coef"):
+            if float(getattr(self, name)) < 0.0:
+                bad(name, "must be >= 0")
+        if self.max_kl is not None and not float(self.max_kl) > 0.0:
+            bad("max_kl", "must be > 0 or null")
+        if not self.actor_hidden_dims or not self.critic_hidden_dims:
+            name = "actor_hidden_dims" if not self.actor_hidden_dims else "critic_hidden_dims"
+            bad(name, "must not be empty")
+        return self

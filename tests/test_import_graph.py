@@ -1,0 +1,99 @@
+"""The package's import graph has no cycle.
+
+Every ``import`` of a ``shapeverse_warp`` module counts, at module level or inside a function (a deferred
+import still ties the two modules: one cannot be understood, moved or tested without the other). The graph is
+read from the source with ``ast``, so nothing is imported; ``kernels/`` is read as ``shapeverse_warp.kernels``,
+as it is installed.
+"""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = {"shapeverse_warp": ROOT / "shapeverse_warp", "shapeverse_warp.kernels": ROOT / "kernels"}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for prefix, folder in PACKAGES.items():
+        for path in folder.rglob("*.py"):
+            parts = list(path.relative_to(folder).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join([prefix, *parts])] = path
+    return out
+
+
+def _resolve(name: str, modules: dict) -> str | None:
+    """The module that ``name`` (a module or a name inside one) belongs to."""
+    while name and name not in modules:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the package modules it imports (``from a import b`` counts ``a.b`` when that is a module)."""
+    modules = _modules()
+    graph = {}
+    for module, path in modules.items():
+        edges = set()
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join(anchor + ([base] if base else []))
+                targets = [f"{base}.{alias.name}" for alias in node.names] + [base]
+            for target in targets:
+                hit = _resolve(target, modules)
+                if hit and hit != module and not module.startswith(hit + "."):
+                    edges.add(hit)
+        graph[module] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of the graph as a list of modules (first == last), or None."""
+    state = {}
+    stack = []
+
+    def visit(node):
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            found = visit(node)
+            if found:
+                return found
+    return None
+
+
+def test_the_checker_finds_a_cycle():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_the_graph_is_read():
+    graph = import_graph()
+    assert "shapeverse_warp.sim.world" in graph["shapeverse_warp.env.imitation_env"]
+    assert "shapeverse_warp.kernels.pd" in graph["shapeverse_warp.sim.world"]
+
+
+def test_no_import_cycle():
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle)
