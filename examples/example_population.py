@@ -17,7 +17,7 @@ import warp as wp
 from shapeverse_warp.body.presets import PRESETS
 from shapeverse_warp.body.select import resolve_bodies
 from shapeverse_warp.body.skeleton import BODY_COUNT, JOINT_REVOLUTE, joint_axes, joint_types
-from shapeverse_warp.kernels.reference.math import quat_twist_angle
+from shapeverse_warp.maths import quat_twist_angle
 from shapeverse_warp.motion.loaders import load_motion
 from shapeverse_warp.motion.retarget import ReferenceMotion
 from shapeverse_warp.sim.world import CharacterWorlds

@@ -95,7 +95,6 @@ def eval_bodies_kernel(
     mass_out: wp.array2d(dtype=float),
     com_out: wp.array2d(dtype=wp.vec3),
     inertia_out: wp.array2d(dtype=wp.mat33),
-    subtree_mass_out: wp.array2d(dtype=float),
 ):
     env = wp.tid()
     g = gender[env]
@@ -120,9 +119,3 @@ def eval_bodies_kernel(
         mass_out[env, b] = mass
         com_out[env, b] = center
         inertia_out[env, b] = capsule_inertia(mass, radius, half_length, axis)
-        subtree_mass_out[env, b] = mass
-    # m_J: children come after their parents, so one reverse pass accumulates whole subtrees.
-    for i in range(body_count - 1):
-        b = body_count - 1 - i
-        p = body_parent[b]
-        subtree_mass_out[env, p] = subtree_mass_out[env, p] + subtree_mass_out[env, b]

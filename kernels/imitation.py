@@ -38,13 +38,9 @@ from shapeverse_warp.kernels.math import (
     quat_conj,
     quat_to_rotvec,
     quat_to_tan_norm,
-    quat_twist_angle,
 )
 
 wp.set_module_options({"enable_backward": False})
-
-REWARD_TERM_COUNT = wp.constant(8)
-"""Columns of the reward output: pose, velocity, end_effector, com, imitation, energy, theta, total."""
 
 CAUSE_NONE = wp.constant(0)
 CAUSE_FALL = wp.constant(1)
@@ -417,33 +413,6 @@ def scatter_action_kernel(
         v = body_action_out[env, b]
         v[action_component[k]] = a
         body_action_out[env, b] = v
-
-
-@wp.kernel
-def reference_targets_kernel(
-    # Model:
-    joint_type: wp.array(dtype=int),
-    joint_axis: wp.array(dtype=wp.vec3),
-    # State in:
-    ref_local_q: wp.array2d(dtype=wp.quat),
-    ref_local_ang_vel: wp.array2d(dtype=wp.vec3),
-    # Out:
-    target_q_out: wp.array2d(dtype=wp.quat),
-    target_angle_out: wp.array2d(dtype=float),
-    target_vel_out: wp.array2d(dtype=wp.vec3),
-):
-    """PD reference from the retargeted clip: local rotations, hinge twist angles [rad], and the joint
-    velocities the damping tracks [rad/s] (parent frame; hinges: the axis component, stored in x)."""
-    env, b = wp.tid()
-    q = ref_local_q[env, b]
-    w = ref_local_ang_vel[env, b]
-    target_q_out[env, b] = q
-    if joint_type[b] == 2:
-        target_angle_out[env, b] = quat_twist_angle(q, joint_axis[b])
-        target_vel_out[env, b] = wp.vec3(wp.dot(w, joint_axis[b]), 0.0, 0.0)
-    else:
-        target_angle_out[env, b] = 0.0
-        target_vel_out[env, b] = w
 
 
 @wp.kernel

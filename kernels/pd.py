@@ -33,13 +33,14 @@ Body 0 is the free root: it is not actuated (its six DOFs get zero force).
 
 import warp as wp
 
-from shapeverse_warp.kernels.math import quat_conj, quat_from_rotvec, quat_slerp, quat_to_rotvec
+from shapeverse_warp.kernels import joint_types
+from shapeverse_warp.kernels.math import quat_conj, quat_from_rotvec, quat_slerp, quat_to_rotvec, quat_twist_angle
 
 wp.set_module_options({"enable_backward": False})
 
-JOINT_FREE = wp.constant(0)
-JOINT_SPHERICAL = wp.constant(1)
-JOINT_REVOLUTE = wp.constant(2)
+JOINT_FREE = wp.constant(joint_types.JOINT_FREE)
+JOINT_SPHERICAL = wp.constant(joint_types.JOINT_SPHERICAL)
+JOINT_REVOLUTE = wp.constant(joint_types.JOINT_REVOLUTE)
 
 
 @wp.func
@@ -267,3 +268,30 @@ def gravity_compensation_kernel(
         feedforward_out[world, body] = tau_parent
     else:
         feedforward_out[world, body] = wp.vec3(wp.dot(tau_parent, joint_axis[body]), 0.0, 0.0)
+
+
+@wp.kernel
+def reference_targets_kernel(
+    # Model:
+    joint_type: wp.array(dtype=int),
+    joint_axis: wp.array(dtype=wp.vec3),
+    # State in:
+    ref_local_q: wp.array2d(dtype=wp.quat),
+    ref_local_ang_vel: wp.array2d(dtype=wp.vec3),
+    # Out:
+    target_q_out: wp.array2d(dtype=wp.quat),
+    target_angle_out: wp.array2d(dtype=float),
+    target_vel_out: wp.array2d(dtype=wp.vec3),
+):
+    """PD reference from the retargeted clip: local rotations, hinge twist angles [rad], and the joint
+    velocities the damping tracks [rad/s] (parent frame; hinges: the axis component, stored in x)."""
+    env, b = wp.tid()
+    q = ref_local_q[env, b]
+    w = ref_local_ang_vel[env, b]
+    target_q_out[env, b] = q
+    if joint_type[b] == JOINT_REVOLUTE:
+        target_angle_out[env, b] = quat_twist_angle(q, joint_axis[b])
+        target_vel_out[env, b] = wp.vec3(wp.dot(w, joint_axis[b]), 0.0, 0.0)
+    else:
+        target_angle_out[env, b] = 0.0
+        target_vel_out[env, b] = w

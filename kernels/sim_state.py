@@ -13,13 +13,14 @@ world pose and the velocity of the pelvis joint (frame origin), not of its COM.
 
 import warp as wp
 
+from shapeverse_warp.kernels import joint_types
 from shapeverse_warp.kernels.math import quat_twist_angle
 
 wp.set_module_options({"enable_backward": False})
 
-JOINT_FREE = wp.constant(0)
-JOINT_SPHERICAL = wp.constant(1)
-JOINT_REVOLUTE = wp.constant(2)
+JOINT_FREE = wp.constant(joint_types.JOINT_FREE)
+JOINT_SPHERICAL = wp.constant(joint_types.JOINT_SPHERICAL)
+JOINT_REVOLUTE = wp.constant(joint_types.JOINT_REVOLUTE)
 
 
 @wp.kernel

@@ -22,7 +22,7 @@ from shapeverse_warp.body import skeleton
 from shapeverse_warp.config import resolve_device
 from shapeverse_warp.errors import CheckpointError
 from shapeverse_warp.io.rollout import Rollout
-from shapeverse_warp.kernels.reference.math import quat_rotate
+from shapeverse_warp.maths import quat_rotate
 
 log = logging.getLogger("shapeverse_warp")
 
@@ -197,7 +197,7 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
                                                  for name, row in table.items()))
     paths, section = write_theta_study(out_dir, rows, comparisons, observes_theta=bool(env.cfg.observe_theta))
     if report is not None:
-        from shapeverse_warp.analysis._common import atomic_write_text
+        from shapeverse_warp.io.atomic import atomic_write_text
 
         atomic_write_text(Path(report), Path(report).read_text() + "\n" + section)
     return {"theta_sweep": str(paths[0]), "theta_sweep_plot": str(paths[1])}

@@ -5,6 +5,7 @@ import pytest
 import trimesh
 import warp as wp
 
+from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.shape_space import PARAM_COUNT, SLICES, ShapeSpace
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, SKELETON
 from shapeverse_warp.kernels import body as kb
@@ -36,7 +37,6 @@ def test_kernel_matches_twin(device, rng):
         "mass": float,
         "com": wp.vec3,
         "inertia": wp.mat33,
-        "subtree_mass": float,
     }
     out = {}
     for name, dtype in outputs.items():
@@ -58,10 +58,25 @@ def test_kernel_matches_twin(device, rng):
         np.testing.assert_allclose(got, expected[name], rtol=2e-5, atol=2e-6 * scale, err_msg=name)
 
 
+def _subtree_by_definition(mass):
+    out = np.zeros_like(mass)
+    for b in range(BODY_COUNT):
+        members = []
+        for c in range(BODY_COUNT):
+            k = c
+            while k >= 0 and k != b:
+                k = SKELETON[k].parent
+            if k == b:
+                members.append(c)
+        out[:, b] = mass[:, members].sum(1)
+    return out
+
+
 def test_subtree_mass_is_mass_below_each_joint(rng):
     coef, components = _random_model(rng, 0)
     out = ref.eval_bodies(coef, components, BODY_PARENTS, rng.uniform(-1, 1, (3, 2)), np.array([0, 1, 2]))
     mass = out["mass"]
+    subtree = BodyBatch(betas=np.zeros((3, 2)), gender=["male"] * 3, **out).subtree_mass
     # Direct definition: sum over every body whose ancestor chain contains b.
     for b in range(BODY_COUNT):
         members = []
@@ -71,8 +86,8 @@ def test_subtree_mass_is_mass_below_each_joint(rng):
                 k = SKELETON[k].parent
             if k == b:
                 members.append(c)
-        np.testing.assert_allclose(out["subtree_mass"][:, b], mass[:, members].sum(1), rtol=1e-12)
-    np.testing.assert_allclose(out["subtree_mass"][:, 0], mass.sum(1), rtol=1e-12)
+        np.testing.assert_allclose(subtree[:, b], mass[:, members].sum(1), rtol=1e-12)
+    np.testing.assert_allclose(subtree[:, 0], mass.sum(1), rtol=1e-12)
 
 
 @pytest.mark.parametrize("radius,half_length", [(0.05, 0.2), (0.1, 0.03), (0.04, 0.0)])
@@ -107,4 +122,4 @@ def test_launcher_on_shipped_space(device, rng):
     expected = ref.eval_bodies(space.coef, space.components, BODY_PARENTS, betas, gidx)
     np.testing.assert_allclose(batch.capsule_radius, expected["capsule_radius"], rtol=1e-5)
     np.testing.assert_allclose(batch.inertia, expected["inertia"], rtol=1e-4, atol=1e-7)
-    np.testing.assert_allclose(batch.subtree_mass, expected["subtree_mass"], rtol=1e-5)
+    np.testing.assert_allclose(batch.subtree_mass, _subtree_by_definition(expected["mass"]), rtol=1e-5)

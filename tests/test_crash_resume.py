@@ -19,11 +19,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from toy_env import ToyPointMassEnv
 
 from shapeverse_warp.rl import runner as runner_module
 from shapeverse_warp.rl.ppo import PPOConfig
 from shapeverse_warp.rl.runner import OnPolicyRunner, resolve_checkpoint
-from shapeverse_warp.rl.toy_env import ToyPointMassEnv
 
 REPO = Path(__file__).resolve().parents[1]
 SAVE_INTERVAL = 2

@@ -23,10 +23,11 @@ def _normalizer_batch(rank: int) -> np.ndarray:
 
 
 def worker(out_dir: Path) -> None:
+    from toy_env import ToyPointMassEnv
+
     from shapeverse_warp.rl.distributed import init_distributed, shutdown_distributed
     from shapeverse_warp.rl.normalizer import EmpiricalNormalizer
     from shapeverse_warp.rl.runner import OnPolicyRunner
-    from shapeverse_warp.rl.toy_env import ToyPointMassEnv
 
     torch.set_num_threads(1)
     ctx = init_distributed("cpu")
@@ -74,8 +75,9 @@ def test_two_ranks_stay_identical_and_resume_on_one(tmp_path):
         assert float(rank["test_normalizer"]["count"]) == len(union)
 
     # Only rank 0 wrote files; the 2-rank checkpoint resumes in a single process.
+    from toy_env import ToyPointMassEnv
+
     from shapeverse_warp.rl.runner import OnPolicyRunner
-    from shapeverse_warp.rl.toy_env import ToyPointMassEnv
 
     run_dir = tmp_path / "run"
     assert (run_dir / "checkpoints" / "latest").read_text().strip() == "model_2.pt"

@@ -10,9 +10,11 @@ import warp as wp
 
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.select import resolve_bodies
-from shapeverse_warp.env.imitation_env import RewardConfig, theta_of
+from shapeverse_warp.env.imitation_env import REWARD_TERMS, RewardConfig, theta_of
 from shapeverse_warp.kernels import imitation as ki
+from shapeverse_warp.kernels import pd as kpd
 from shapeverse_warp.kernels.reference import imitation as ri
+from shapeverse_warp.kernels.reference import pd as rpd
 from shapeverse_warp.kernels.reference.math import quat_from_axis_angle, quat_from_rotvec, quat_mul
 
 B = skeleton.BODY_COUNT
@@ -143,7 +145,7 @@ def test_reward_kernel_matches_twin(device, rng):
     # Reference joint rotations a few degrees from the simulated ones, so r_p is not saturated.
     from shapeverse_warp.kernels.reference.math import quat_from_rotvec, quat_mul
     s["ref_local_q"] = quat_mul(quat_from_rotvec(rng.normal(scale=0.05, size=(env_count, B, 3))), s["local_q"])
-    terms = _poison((env_count, ri.REWARD_TERM_COUNT))
+    terms = _poison((env_count, len(REWARD_TERMS)))
     reward = _poison(env_count)
     wp.launch(ki.reward_kernel, dim=env_count, inputs=[
         _f(m["weights"]), _f(m["scales"]), m["energy_k"], _f(m["theta"]), _f(m["subtree_mass"]), _f(m["body_mass"]),
@@ -384,9 +386,9 @@ def test_action_and_target_kernels_match_twins(device, rng):
     axes = skeleton.joint_axes()
     ref_w = rng.normal(size=(env_count, B, 3))
     tq, ta, tv = _poison((env_count, B), wp.quat), _poison((env_count, B)), _poison((env_count, B), wp.vec3)
-    wp.launch(ki.reference_targets_kernel, dim=(env_count, B), inputs=[_i(types), _v3(axes), _q(ref_q), _v3(ref_w)],
+    wp.launch(kpd.reference_targets_kernel, dim=(env_count, B), inputs=[_i(types), _v3(axes), _q(ref_q), _v3(ref_w)],
               outputs=[tq, ta, tv])
-    want_q, want_a, want_v = ri.reference_targets(types, axes, ref_q, ref_w)
+    want_q, want_a, want_v = rpd.reference_targets(types, axes, ref_q, ref_w)
     np.testing.assert_allclose(tq.numpy(), want_q, rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(ta.numpy(), want_a, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(tv.numpy(), want_v, rtol=1e-5, atol=1e-6)

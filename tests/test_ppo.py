@@ -7,13 +7,14 @@ import types
 import numpy as np
 import pytest
 import torch
+from toy_env import ToyPointMassEnv
 
 from shapeverse_warp.errors import CheckpointError, ConfigError
+from shapeverse_warp.io.atomic import atomic_write
 from shapeverse_warp.rl.normalizer import EmpiricalNormalizer
 from shapeverse_warp.rl.ppo import PPOConfig, gaussian_kl
-from shapeverse_warp.rl.runner import MetricsCSV, OnPolicyRunner, _atomic_write, load_policy, resolve_checkpoint
+from shapeverse_warp.rl.runner import MetricsCSV, OnPolicyRunner, load_policy, resolve_checkpoint
 from shapeverse_warp.rl.storage import RolloutStorage, compute_gae
-from shapeverse_warp.rl.toy_env import ToyPointMassEnv
 
 torch.set_num_threads(1)
 
@@ -187,14 +188,14 @@ def test_checkpoint_with_other_obs_size_raises(tmp_path):
 
 def test_atomic_write_keeps_old_file_on_failure(tmp_path):
     path = tmp_path / "latest"
-    _atomic_write(path, lambda file: file.write(b"model_1.pt\n"))
+    atomic_write(path, lambda file: file.write(b"model_1.pt\n"), durable=True)
 
     def crash(file):
         file.write(b"model_")
         raise KeyboardInterrupt  # as if killed mid-write
 
     with pytest.raises(KeyboardInterrupt):
-        _atomic_write(path, crash)
+        atomic_write(path, crash, durable=True)
     assert path.read_text() == "model_1.pt\n"
     assert [p.name for p in tmp_path.iterdir()] == ["latest"]
 

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 import torch
+import toy_point_mass as kernels
+import toy_point_mass_reference as reference
 import warp as wp
+from toy_env import ToyPointMassEnv
 
-from shapeverse_warp.kernels import toy_point_mass as kernels
-from shapeverse_warp.kernels.reference import toy_point_mass as reference
-from shapeverse_warp.rl.toy_env import ToyPointMassEnv
 from shapeverse_warp.rl.vec_env import VecEnv
 
 MODEL = {"time_step": 0.05, "mass": 1.3, "damping": 0.4, "force_limit": 4.0, "position_limit": 2.0,

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from toy_env import ToyPointMassEnv
 
 from shapeverse_warp.rl.ppo import PPOConfig
 from shapeverse_warp.rl.runner import OnPolicyRunner, prune_checkpoints
-from shapeverse_warp.rl.toy_env import ToyPointMassEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 

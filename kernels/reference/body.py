@@ -42,9 +42,6 @@ def eval_bodies(coef, components, body_parent, betas, gender) -> dict:
     half_length = np.maximum(params[:, 9 * bc : 10 * bc], 0.0)
     radius = np.maximum(params[:, 10 * bc : 11 * bc], MIN_RADIUS)
     mass = np.maximum(params[:, 11 * bc : 12 * bc], MIN_MASS)
-    subtree = mass.copy()
-    for b in range(bc - 1, 0, -1):
-        subtree[:, body_parent[b]] += subtree[:, b]
     center = params[:, 3 * bc : 6 * bc].reshape(n, bc, 3)
     return {
         "joint_offset": params[:, : 3 * bc].reshape(n, bc, 3),
@@ -55,5 +52,4 @@ def eval_bodies(coef, components, body_parent, betas, gender) -> dict:
         "mass": mass,
         "com": center.copy(),
         "inertia": capsule_inertia(mass, radius, half_length, axis),
-        "subtree_mass": subtree,
     }

@@ -14,12 +14,9 @@ from shapeverse_warp.kernels.reference.math import (
     quat_rotate,
     quat_to_rotvec,
     quat_to_tan_norm,
-    quat_twist_angle,
 )
 
-REWARD_TERM_COUNT = 8
 CAUSE_NONE, CAUSE_FALL, CAUSE_CONTACT, CAUSE_TRACKING, CAUSE_TIME_OUT, CAUSE_INVALID = range(6)
-JOINT_REVOLUTE = 2
 
 
 def observation_size(body_count: int, shape_size: int) -> int:
@@ -218,19 +215,6 @@ def scatter_action(action_body, action_component, action_scale, action_clip, act
     out[:, np.asarray(action_body), np.asarray(action_component)] = np.clip(actions, -action_clip,
                                                                             action_clip) * action_scale
     return out
-
-
-def reference_targets(joint_type, joint_axis, ref_local_q, ref_local_ang_vel):
-    """Twin of ``reference_targets_kernel``: returns (target_q (N, B, 4), target_angle (N, B),
-    target_vel (N, B, 3))."""
-    ref_local_q = np.asarray(ref_local_q, dtype=np.float64)
-    w = np.asarray(ref_local_ang_vel, dtype=np.float64)
-    axis = np.asarray(joint_axis, dtype=np.float64)
-    hinge = np.asarray(joint_type) == JOINT_REVOLUTE
-    angle = np.where(hinge[None], quat_twist_angle(ref_local_q, axis[None]), 0.0)
-    along = np.sum(w * axis[None], axis=-1)
-    hinge_vel = np.stack([along, np.zeros_like(along), np.zeros_like(along)], axis=-1)
-    return ref_local_q.copy(), angle, np.where(hinge[None, :, None], hinge_vel, w)
 
 
 def offset_time(offset, time_in):

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from shapeverse_warp.kernels.joint_types import JOINT_REVOLUTE, JOINT_SPHERICAL
 from shapeverse_warp.kernels.reference.math import (
     quat_conj,
     quat_from_rotvec,
@@ -10,9 +11,8 @@ from shapeverse_warp.kernels.reference.math import (
     quat_rotate_inv,
     quat_slerp,
     quat_to_rotvec,
+    quat_twist_angle,
 )
-
-JOINT_FREE, JOINT_SPHERICAL, JOINT_REVOLUTE = 0, 1, 2
 
 
 def blended_reference(ref_q, ref_angle, ref_vel, prev_q, prev_angle, prev_vel, prev_valid, blend, frame_dt):
@@ -89,3 +89,16 @@ def gravity_compensation(joint_type, joint_axis, parents, subtree, body_mass, bo
             tau_parent = quat_rotate_inv(body_quat[w, parents[j]], tau)
             out[w, j] = tau_parent if joint_type[j] == JOINT_SPHERICAL else [tau_parent @ joint_axis[j], 0.0, 0.0]
     return out
+
+
+def reference_targets(joint_type, joint_axis, ref_local_q, ref_local_ang_vel):
+    """Twin of ``reference_targets_kernel``: returns (target_q (N, B, 4), target_angle (N, B),
+    target_vel (N, B, 3))."""
+    ref_local_q = np.asarray(ref_local_q, dtype=np.float64)
+    w = np.asarray(ref_local_ang_vel, dtype=np.float64)
+    axis = np.asarray(joint_axis, dtype=np.float64)
+    hinge = np.asarray(joint_type) == JOINT_REVOLUTE
+    angle = np.where(hinge[None], quat_twist_angle(ref_local_q, axis[None]), 0.0)
+    along = np.sum(w * axis[None], axis=-1)
+    hinge_vel = np.stack([along, np.zeros_like(along), np.zeros_like(along)], axis=-1)
+    return ref_local_q.copy(), angle, np.where(hinge[None, :, None], hinge_vel, w)

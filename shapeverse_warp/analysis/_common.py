@@ -1,14 +1,13 @@
-"""Small helpers shared by the analysis modules: quaternion maths, validity masks, atomic writes."""
+"""Small helpers shared by the analysis modules: quaternion maths, validity masks (atomic writes are
+:mod:`shapeverse_warp.io.atomic`'s)."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 
 from shapeverse_warp.errors import AnalysisError
-from shapeverse_warp.io.atomic import atomic_output
-from shapeverse_warp.kernels.reference.math import quat_twist_angle  # noqa: F401 (re-exported)
+from shapeverse_warp.io.atomic import atomic_write_bytes, atomic_write_text  # noqa: F401 (re-exported)
+from shapeverse_warp.maths import quat_twist_angle  # noqa: F401 (re-exported)
 
 GRAVITY = 9.81
 """Standard gravity [m/s^2] used by the cost of transport."""
@@ -35,18 +34,6 @@ def alive_mask(done: np.ndarray | None, frame_count: int, character_count: int) 
     d = np.asarray(done).astype(bool)
     before = np.cumsum(d, axis=0) - d  # terminations strictly before t
     return before == 0
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder, then rename."""
-    with atomic_output(path) as tmp:
-        tmp.write_bytes(data)
-    return Path(path)
-
-
-def atomic_write_text(path: Path, text: str) -> Path:
-    """UTF-8 text version of :func:`atomic_write_bytes`."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def check_array(name: str, value, shape_prefix: tuple, last: int | None = None, where: str = "rollout"):

@@ -29,7 +29,7 @@ import numpy as np
 from shapeverse_warp.analysis._common import AnalysisError, alive_mask, check_array, hinge_angle
 from shapeverse_warp.body.skeleton import FOOT_BODIES, body_index
 from shapeverse_warp.io.rollout import termination_frames
-from shapeverse_warp.kernels.reference.math import quat_rotate
+from shapeverse_warp.maths import quat_rotate
 
 CYCLE_SAMPLES = 101
 """Points per normalized gait cycle (0, 1, ..., 100 % of the cycle)."""

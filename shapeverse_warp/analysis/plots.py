@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shapeverse_warp.analysis._common import atomic_write_bytes  # noqa: E402
+from shapeverse_warp.io.atomic import atomic_write_bytes  # noqa: E402
 
 NORMAL_LOADING_RESPONSE = {"pct": (0.0, 15.0), "deg": (15.0, 20.0)}
 """Normal walking: ≈15–20° knee flexion in the loading response, 0–15 % of the cycle."""

@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.analysis._common import AnalysisError, atomic_write_text
+from shapeverse_warp.analysis._common import AnalysisError
 from shapeverse_warp.analysis.gait import GaitResult, analyze_gait
 from shapeverse_warp.analysis.metrics import tracking_metrics
 from shapeverse_warp.analysis.plots import plot_gait_cycle, plot_vs_bmi
+from shapeverse_warp.io.atomic import atomic_write_text
 from shapeverse_warp.io.rollout import Rollout
 
 GAIT_FIGURE = "gait_cycle.png"

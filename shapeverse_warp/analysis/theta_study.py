@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.analysis._common import atomic_write_text
+from shapeverse_warp.io.atomic import atomic_write_text
 
 SWEEP_FILE = "theta_sweep.json"
 SWEEP_FIGURE = "theta_sweep.png"

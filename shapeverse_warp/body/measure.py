@@ -10,18 +10,16 @@ from __future__ import annotations
 import numpy as np
 
 from shapeverse_warp.body.character import BodyBatch
-from shapeverse_warp.body.shape_space import BETA_RANGE, GENDERS, ShapeSpace, default_shape_space
-from shapeverse_warp.body.skeleton import BODY_PARENTS
+from shapeverse_warp.body.shape_space import BETA_RANGE, GENDERS, ShapeSpace, default_shape_space, eval_bodies
 from shapeverse_warp.errors import BodyError
 
 
 def _height_mass(space: ShapeSpace, betas: np.ndarray, gender_index: int) -> np.ndarray:
-    """(height [m], mass [kg]) per row of β (N, 2), evaluated with the NumPy twin (no Warp launch)."""
-    from shapeverse_warp.kernels.reference.body import eval_bodies
-
+    """(height [m], mass [kg]) per row of β (N, 2), from the shape-space kernel on the CPU (the bodies users
+    get; no range check, so the solver's probes may step past the supported box)."""
     n = betas.shape[0]
-    out = eval_bodies(space.coef, space.components, BODY_PARENTS, betas, np.full(n, gender_index))
-    out.pop("subtree_mass")
+    gender = np.full(n, gender_index, dtype=np.int32)
+    out = {k: v.astype(np.float64) for k, v in eval_bodies(space.coef, space.components, betas, gender, "cpu").items()}
     batch = BodyBatch(betas=betas, gender=[GENDERS[gender_index]] * n, **out)
     return np.stack([batch.height(), batch.total_mass], axis=-1)
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 
 import numpy as np
 
@@ -25,6 +24,7 @@ from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.fit import DENSITY_KG_M3
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS
 from shapeverse_warp.errors import BodyError, ShapeExtrapolationWarning
+from shapeverse_warp.io.atomic import atomic_output
 
 FORMAT_VERSION = 1
 DEFAULT_PATH = os.path.join(os.path.dirname(__file__), "data", f"shape_space_v{FORMAT_VERSION}.npz")
@@ -127,12 +127,8 @@ def error_report(pred: np.ndarray, truth: np.ndarray) -> dict:
 
 def save(path: str, coef: dict, components: np.ndarray, meta: dict) -> None:
     """Write the shape-space file atomically (temp name, then rename)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
     stats = np.array([REFERENCE_STATS[g] for g in GENDERS], dtype=np.float64)
-    fd, tmp = tempfile.mkstemp(suffix=".npz", dir=folder)
-    os.close(fd)
-    try:
+    with atomic_output(path) as tmp:
         np.savez_compressed(
             tmp,
             coef=np.stack([coef[g] for g in GENDERS]).astype(np.float64),
@@ -141,11 +137,6 @@ def save(path: str, coef: dict, components: np.ndarray, meta: dict) -> None:
             body_parent=BODY_PARENTS,
             meta=np.array(json.dumps(meta, sort_keys=True)),
         )
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def gender_indices(gender, count: int) -> np.ndarray:
@@ -166,7 +157,7 @@ def eval_bodies(coef: np.ndarray, components: np.ndarray, betas: np.ndarray, gen
     """Launch ``eval_bodies_kernel``: β (N, K) and gender index (N,) → per-body arrays (host NumPy).
 
     Returns a dict with ``joint_offset``, ``capsule_center``, ``capsule_axis``, ``com`` (N, B, 3) [m],
-    ``capsule_half_length``, ``capsule_radius`` (N, B) [m], ``mass``, ``subtree_mass`` (N, B) [kg] and
+    ``capsule_half_length``, ``capsule_radius`` (N, B) [m], ``mass`` (N, B) [kg] and
     ``inertia`` (N, B, 3, 3) [kg m²], float32 (the kernel's precision).
     """
     import warp as wp
@@ -192,7 +183,6 @@ def eval_bodies(coef: np.ndarray, components: np.ndarray, betas: np.ndarray, gen
             "mass": wp.empty((n, b), dtype=float),
             "com": wp.empty((n, b), dtype=wp.vec3),
             "inertia": wp.empty((n, b), dtype=wp.mat33),
-            "subtree_mass": wp.empty((n, b), dtype=float),
         }
         wp.launch(kb.eval_bodies_kernel, dim=n, inputs=[*model, *state], outputs=list(out.values()))
         return {k: v.numpy() for k, v in out.items()}

@@ -21,12 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-JOINT_FREE = 0
-"""The root (pelvis) joint: 6 DOF."""
-JOINT_SPHERICAL = 1
-"""3-DOF ball joint, driven by an axis-angle target."""
-JOINT_REVOLUTE = 2
-"""1-DOF hinge about ``JointSpec.axis``, driven by a scalar angle target."""
+from shapeverse_warp.kernels.joint_types import JOINT_FREE, JOINT_REVOLUTE, JOINT_SPHERICAL
 
 JOINT_TYPE_NAMES = {JOINT_FREE: "free", JOINT_SPHERICAL: "spherical", JOINT_REVOLUTE: "revolute"}
 

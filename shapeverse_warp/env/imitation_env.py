@@ -5,12 +5,13 @@ retargeting kernel) on the simulation device; torch sees zero-copy views of the 
 ``step`` is, in order (all launches, no host synchronisation, captured in one graph when possible):
 
 1. actions -> clipped, scaled PD offsets per body;
-2. reference at t + dt -> PD targets;  3. substeps (PD torques every substep, solver);
-4. clip time += dt;  5. canonical state read back;  6. reward terms;  7. termination;
-8. final observation (before reset, for time-out bootstrapping); invalid envs' reward and final
-   observation zeroed;
+2. reference at t + dt (kept from the end of the previous step) -> PD targets;  3. substeps (PD torques
+   every substep, solver);  4. clip time += dt;  5. canonical state read back;  6. reward terms;
+7. termination;  8. reference at the next frame (the step's one evaluation of every env) -> final
+   observation (before reset, for time-out bootstrapping); invalid envs' reward and final observation
+   zeroed;
 9. reset of done envs at a random clip phase (reference state initialization), state written;
-10. reference at the next frame -> observation.
+10. reference at the next frame again (it changed only for the reset envs) -> observation.
 """
 
 from __future__ import annotations
@@ -23,16 +24,21 @@ from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import imitation as ki
+from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.motion.clip import MotionClip
 from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState
 from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, SimConfig
 from shapeverse_warp.sim.world import CharacterWorlds
 
-__all__ = ["REWARD_TERMS", "TERMINATION_CAUSES", "EnvConfig", "ImitationEnv", "RewardConfig", "shape_features",
-           "shape_state", "theta_of"]
+__all__ = ["REWARD_COLUMN", "REWARD_TERMS", "TERMINATION_CAUSES", "EnvConfig", "ImitationEnv", "RewardConfig",
+           "shape_features", "shape_state", "theta_of"]
 
 REWARD_TERMS = ("pose", "velocity", "end_effector", "com", "imitation", "energy", "theta", "total")
-"""Columns of ``ImitationEnv.reward_terms`` (and the keys logged as ``reward/<term>``)."""
+"""Columns of ``ImitationEnv.reward_terms`` (and the keys logged as ``reward/<term>``), in the order
+``reward_kernel`` writes them."""
+
+REWARD_COLUMN = {name: column for column, name in enumerate(REWARD_TERMS)}
+"""Column of each reward term in ``ImitationEnv.reward_terms``."""
 
 TERMINATION_CAUSES = ("fall", "contact", "tracking", "time_out", "invalid")
 """Termination cause codes 1..5 (0 = running), logged as ``termination/<cause>``."""
@@ -260,9 +266,9 @@ class ImitationEnv:
                   inputs=[self._action_body, self._action_component, self.action_scale, self.action_clip,
                           self.actions],
                   outputs=[self.sim.action], device=dev)
-        # PD targets: the reference at the frame being stepped to.
-        self._evaluate_next()
-        wp.launch(ki.reference_targets_kernel, dim=(n, skeleton.BODY_COUNT),
+        # PD targets: the reference at the frame being stepped to, ``ref_next`` (every reset, step and
+        # state load ends with it evaluated at clip time + dt, so it is not evaluated again here).
+        wp.launch(pd_kernels.reference_targets_kernel, dim=(n, skeleton.BODY_COUNT),
                   inputs=[self.sim.joint_type, self.sim.joint_axis, self.ref_next.joint_q, self.ref_next.joint_ang_vel],
                   outputs=[self.sim.ref_joint_q, self.sim.ref_joint_angle, self.sim.ref_joint_vel], device=dev)
         self.sim.launch_substeps()
@@ -355,7 +361,7 @@ class ImitationEnv:
         for code, name in enumerate(TERMINATION_CAUSES, start=1):
             log[f"termination/{name}"] = (self.cause_t == code).float().mean()
         extras = {"time_outs": self.time_out_t.bool(), "final_obs": self.final_obs_t, "log": log,
-                  "episode_terms": {"imitation": self.terms_t[:, 4], "energy": self.terms_t[:, 5]}}
+                  "episode_terms": {name: self.terms_t[:, REWARD_COLUMN[name]] for name in ("imitation", "energy")}}
         return self.obs_t, self.rewards_t, dones, extras
 
     # ------------------------------------------------------------------ checkpoint state

@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from shapeverse_warp.errors import ExportError
@@ -96,3 +96,42 @@ def atomic_output(path: str | os.PathLike, suffix: str | None = None) -> Iterato
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: str | os.PathLike, write: Callable, durable: bool = False) -> Path:
+    """Calls ``write(file)`` on a binary file opened at a temporary name next to ``path``, then renames it onto
+    ``path`` (:func:`atomic_output`). With ``durable`` the data and the rename are flushed to disk (fsync of
+    the file and of its folder) before returning: checkpoints and the ``latest`` pointer survive a crash."""
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as file:
+            write(file)
+            if durable:
+                file.flush()
+                os.fsync(file.fileno())
+    final = prepare_output(path)
+    if durable:
+        _fsync_dir(final.parent)
+    return Path(path)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
+    return atomic_write(path, lambda file: file.write(data))
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """UTF-8 text version of :func:`atomic_write_bytes`."""
+    return atomic_write_bytes(path, text.encode("utf-8"))

@@ -33,7 +33,7 @@ import numpy as np
 from shapeverse_warp.body.skeleton import BODY_NAMES
 from shapeverse_warp.io.atomic import ExportError, atomic_output, prepare_output
 from shapeverse_warp.io.rollout import Rollout
-from shapeverse_warp.kernels.reference.math import quat_mul, quat_rotate, quat_z_to
+from shapeverse_warp.maths import quat_mul, quat_rotate, quat_z_to
 
 NAMESPACE = "shapeverse"
 """Namespace of every custom attribute the exporter writes."""

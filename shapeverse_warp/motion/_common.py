@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.errors import MotionFormatError
-from shapeverse_warp.kernels.reference import math as rm
 
 UNIT_QUAT_TOLERANCE = 1.0e-2
 """Largest accepted | |q| - 1 | for quaternions read from files (stored with few decimals)."""

@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.errors import MotionFormatError
-from shapeverse_warp.kernels.reference import math as rm
 from shapeverse_warp.motion import _common, orient, rigs
 from shapeverse_warp.motion.clip import MotionClip
 

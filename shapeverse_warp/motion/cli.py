@@ -9,9 +9,9 @@ import re
 
 import numpy as np
 
+from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.errors import ConfigError, MotionFormatError
-from shapeverse_warp.kernels.reference import math as rm
 
 MAX_OUTPUT_FPS = 1000.0
 """Highest ``--fps`` of ``motion retarget`` [Hz]."""

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from shapeverse_warp import maths as rm
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, JOINT_REVOLUTE
-from shapeverse_warp.kernels.reference import math as rm
 from shapeverse_warp.kernels.reference import retarget as rr
 
 

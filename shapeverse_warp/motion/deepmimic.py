@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.kernels.reference import math as rm
 from shapeverse_warp.motion import _common
 from shapeverse_warp.motion.clip import MotionClip
 

@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.kernels.reference import math as rm
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "in": 0.0254, "cmu": 0.056444}
 """Unit names -> metres per unit. ``cmu``: the CMU database's unit (1/0.45 inch)."""

@@ -72,7 +72,8 @@ class ActorCritic(nn.Module):
     def distribution(self, obs: torch.Tensor) -> Normal:
         """The action distribution for observations of shape (B, num_obs) (batch shape (B, num_actions))."""
         mean = self.actor(obs)
-        return Normal(mean, self.action_std.expand_as(mean))
+        # validate_args off: the argument checks read values back to the host (a sync per call).
+        return Normal(mean, self.action_std.expand_as(mean), validate_args=False)
 
     def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Samples actions.

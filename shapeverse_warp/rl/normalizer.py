@@ -26,13 +26,15 @@ if TYPE_CHECKING:
 
 
 def merge_moments(count_a, mean_a, m2_a, count_b, mean_b, m2_b):
-    """Chan's parallel merge of two (count, mean, M2) triples; returns the merged triple."""
+    """Chan's parallel merge of two (count, mean, M2) triples (tensors); returns the merged triple.
+
+    Branch-free, so it never reads a value back to the host (it runs every rollout step): counts are whole
+    numbers, so dividing by max(count, 1) is exact, and two empty sets give (0, mean_a, m2_a + m2_b)."""
     count = count_a + count_b
-    if float(count) == 0.0:
-        return count, mean_a, m2_a
+    safe = count.clamp(min=1.0)
     delta = mean_b - mean_a
-    mean = mean_a + delta * (count_b / count)
-    m2 = m2_a + m2_b + delta.square() * (count_a * count_b / count)
+    mean = mean_a + delta * (count_b / safe)
+    m2 = m2_a + m2_b + delta.square() * (count_a * count_b / safe)
     return count, mean, m2
 
 
@@ -91,10 +93,10 @@ class EmpiricalNormalizer(nn.Module):
             # each rank's M2 is moved to the global mean (the parallel form of Chan's formula).
             total = ctx.all_reduce_sum(count.clone())
             weighted = ctx.all_reduce_sum(mean * count)
-            global_mean = weighted / total if float(total) > 0 else weighted
+            global_mean = weighted / total.clamp(min=1.0)
             m2 = ctx.all_reduce_sum(m2 + (mean - global_mean).square() * count)
             count, mean = total, global_mean
-        self.merge(count, mean, m2 / count if float(count) > 0 else m2)
+        self.merge(count, mean, m2 / count.clamp(min=1.0))
         self._reset_pending()
 
     @torch.no_grad()
@@ -105,11 +107,10 @@ class EmpiricalNormalizer(nn.Module):
         var = torch.as_tensor(var, dtype=torch.float64, device=self.mean.device)
         total, new_mean, new_m2 = merge_moments(self.count, self.mean, self.var * self.count,
                                                 count, mean, var * count)
-        if float(total) == 0.0:
-            return
+        # Nothing seen yet: the statistics stay as they are (var 1), decided on the device.
         self.count.copy_(total)
         self.mean.copy_(new_mean)
-        self.var.copy_(new_m2 / total)
+        self.var.copy_(torch.where(total > 0, new_m2 / total.clamp(min=1.0), self.var))
 
     @torch.no_grad()
     def update(self, obs: torch.Tensor, ctx: DistributedContext | None = None) -> None:

@@ -15,10 +15,8 @@ Files in ``log_dir`` (rank 0 only):
 from __future__ import annotations
 
 import csv
-import os
 import pickle
 import random
-import tempfile
 import time
 import warnings
 from collections import deque
@@ -31,6 +29,7 @@ import torch
 
 from shapeverse_warp import signals
 from shapeverse_warp.errors import CheckpointError
+from shapeverse_warp.io.atomic import atomic_write
 from shapeverse_warp.rl.distributed import DistributedContext
 from shapeverse_warp.rl.networks import ActorCritic
 from shapeverse_warp.rl.normalizer import EmpiricalNormalizer
@@ -43,36 +42,6 @@ LATEST_NAME = "latest"
 
 
 # ----------------------------------------------------------------------------------------------- files
-def _fsync_dir(directory: Path) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write) -> None:
-    """Calls ``write(file)`` on a temporary file next to ``path``, fsyncs it, then renames it to ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as file:
-            write(file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-        raise
-    _fsync_dir(path.parent)
-
-
 def resolve_checkpoint(path_or_dir: str | Path) -> Path:
     """A checkpoint file from a file path, a run directory (uses ``checkpoints/latest``), a checkpoints
     directory or its ``latest`` pointer file (follows ``latest``), or a shipped policy (``pretrained``,
@@ -220,7 +189,7 @@ class MetricsCSV:
             writer = csv.DictWriter(text, fieldnames=self.columns, restval="", extrasaction="ignore")
             writer.writeheader()
             writer.writerows(rows)
-        _atomic_write(self.path, write)
+        atomic_write(self.path, write, durable=True)
 
     def append(self, row: dict[str, Any]) -> None:
         new_columns = [key for key in row if key not in self.columns]
@@ -506,7 +475,8 @@ class OnPolicyRunner:
         path = checkpoint_dir / f"model_{self.iteration}.pt"
         self.save(path)
         if self.is_main:
-            _atomic_write(checkpoint_dir / LATEST_NAME, lambda file: file.write(f"{path.name}\n".encode()))
+            atomic_write(checkpoint_dir / LATEST_NAME, lambda file: file.write(f"{path.name}\n".encode()),
+                         durable=True)
             if self.keep_checkpoints:
                 prune_checkpoints(checkpoint_dir, self.keep_checkpoints)
 
@@ -545,7 +515,7 @@ class OnPolicyRunner:
             "world_size": self.world_size,
             "rank_states": rank_states,
         }
-        _atomic_write(Path(path), lambda file: torch.save(data, file))
+        atomic_write(Path(path), lambda file: torch.save(data, file), durable=True)
 
     def load(self, path: str | Path, strict_obs: bool = True) -> dict:
         """Loads a checkpoint written by ``save``; returns its contents.

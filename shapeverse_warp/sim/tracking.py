@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from shapeverse_warp.body.skeleton import BODY_COUNT
-from shapeverse_warp.kernels import imitation as imitation_kernels
+from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.sim.world import DEFAULT_GAINS, CharacterWorlds, ControlConfig, SimConfig
 
 
@@ -55,7 +55,7 @@ def track_reference(bodies, motion="walk", sim_cfg: SimConfig | None = None,
     def load_reference(time):
         reference.evaluate(wp.full(n, time, dtype=float, device=device), ref_state)
         # The env's own PD targets: local rotations, hinge angles, reference joint velocities.
-        wp.launch(imitation_kernels.reference_targets_kernel, dim=(n, BODY_COUNT),
+        wp.launch(pd_kernels.reference_targets_kernel, dim=(n, BODY_COUNT),
                   inputs=[worlds.joint_type, worlds.joint_axis, ref_state.joint_q, ref_state.joint_ang_vel],
                   outputs=[worlds.ref_joint_q, worlds.ref_joint_angle, worlds.ref_joint_vel], device=device)
         worlds.action.zero_()

@@ -36,7 +36,7 @@ from shapeverse_warp.body.skeleton import (
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.kernels import sim_state
-from shapeverse_warp.kernels.reference.math import quat_z_to
+from shapeverse_warp.maths import quat_z_to
 from shapeverse_warp.settings import DEFAULT_GAINS, JOINT_GROUP, ControlConfig, SimConfig
 
 __all__ = ["CharacterWorlds", "ControlConfig", "DEFAULT_GAINS", "HELD_ROOT_ARMATURE", "JOINT_GROUP", "SimConfig",
@@ -46,14 +46,6 @@ __all__ = ["CharacterWorlds", "ControlConfig", "DEFAULT_GAINS", "HELD_ROOT_ARMAT
 # Armature of a held root's six DOFs [kg and kg m^2]: ~100x the heaviest body's mass, so a walk's hip torques
 # (hundreds of N m) turn the pelvis by ~1e-6 rad in a substep before the hold re-centres it.
 HELD_ROOT_ARMATURE = 1.0e4
-
-def _segment_distance(p0, p1, q0, q1) -> float:
-    """Closest distance between segments p0-p1 and q0-q1 (sampled; exact enough for filtering)."""
-    t = np.linspace(0.0, 1.0, 33)
-    a = p0[None] + (p1 - p0)[None] * t[:, None]
-    b = q0[None] + (q1 - q0)[None] * t[:, None]
-    return float(np.min(np.linalg.norm(a[:, None] - b[None], axis=-1)))
-
 
 def _segment_distance_exact(p0, p1, q0, q1) -> np.ndarray:
     """Closest distance between segments p0-p1 and q0-q1, vectorized over leading axes (..., 3) -> (...)."""
@@ -356,7 +348,6 @@ class CharacterWorlds:
         self.kp.assign(kp.astype(np.float32))
         self.kd.assign(kd.astype(np.float32))
         self.torque_limit.assign(limit.astype(np.float32))
-        self._kd_np = kd
         # Implicit damping: the solver's joint damping carries the kd term.
         damping = np.zeros((n, self.dof_count))
         if self.control_cfg.damping_in_solver:

@@ -1,4 +1,4 @@
-"""NumPy twin of ``kernels/toy_point_mass.py`` (same maths, vectorized over envs)."""
+"""NumPy twin of ``tests/toy_point_mass.py`` (same maths, vectorized over envs)."""
 
 import numpy as np
 

@@ -1,4 +1,5 @@
-"""``ToyPointMassEnv``: the Warp toy task (kernels/toy_point_mass.py) behind the VecEnv protocol.
+"""``ToyPointMassEnv``: the Warp toy task (tests/toy_point_mass.py) behind the VecEnv protocol, a
+small, fast task the PPO, runner and distributed tests learn.
 
 Every tensor it returns is a zero-copy torch view (``wp.to_torch``) of a Warp array; the state is double
 buffered (the kernel reads one set and writes the other). Reset positions and targets are drawn on the torch
@@ -9,10 +10,10 @@ checkpointed run resumes exactly.
 from __future__ import annotations
 
 import torch
+import toy_point_mass as kernels
 import warp as wp
 
 from shapeverse_warp.errors import CheckpointError
-from shapeverse_warp.kernels import toy_point_mass as kernels
 
 
 class ToyPointMassEnv:
