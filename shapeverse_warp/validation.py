@@ -125,7 +125,7 @@ def _resume(name, value):
 def _gains(name, value):
     if value is None:
         return
-    from shapeverse_warp.sim.world import DEFAULT_GAINS
+    from shapeverse_warp.settings import DEFAULT_GAINS
 
     if not isinstance(value, dict):
         _fail(name, value, f"must be a mapping of joint groups ({', '.join(DEFAULT_GAINS)}) to [kp, kd, limit]")
@@ -222,7 +222,7 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
     # The motion loaders check the file options in detail (naming the file); here: their types.
     "motion": {
         "clip": _clip, "unit": optional(_unit), "up": optional(choice(*AXES)), "forward": optional(choice(*AXES)),
-        "joint_map": _anything,
+        "joint_map": _anything, "ground_contact": choice("auto", "on", "off"),
     },
     "sim": {
         "fps": number(1.0, 1000.0), "substeps": integer(1, 100), "solver": choice("mujoco_warp", "mujoco_c"),
