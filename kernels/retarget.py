@@ -3,7 +3,9 @@
 Each env has a clip time and a body (``body = env % body_total``: one body may be shared by every env, or
 each env has its own). The clip's local rotations are shape-independent; positions come from the body's
 joint offsets, the root translation is scaled by the body's leg length over the source skeleton's, and a
-per-body root height offset puts the feet on the ground. Velocities are central finite differences over
+per-body root height offset puts the feet on the ground. With the ground-contact cleanup
+(:mod:`shapeverse_warp.motion.contact`) each body samples its own precomputed clip table instead (root in
+world metres, scale 1, no offset); the kernel is the same. Velocities are central finite differences over
 one clip frame for the root and the local joint rotations (quaternion log), propagated down the tree:
 ``ω_b = ω_p + R_p ω_rel,b`` and ``v_b = v_p + ω_p × (R_p offset_b)``.
 
@@ -55,27 +57,31 @@ def cycle_offset(k: int, cycle_yaw: float, first_root: wp.vec3, last_root: wp.ve
 
 
 @wp.func
-def sample_root_pos(clip_root_pos: wp.array(dtype=wp.vec3), point: wp.vec3, cycle_yaw: float) -> wp.vec3:
-    """Root position [m] at a sample point (see :func:`clip_sample_point`), cycle map applied."""
+def sample_root_pos(clip_root_pos: wp.array2d(dtype=wp.vec3), table: int, point: wp.vec3,
+                    cycle_yaw: float) -> wp.vec3:
+    """Root position [m] of clip table ``table`` at a sample point (see :func:`clip_sample_point`), cycle
+    map applied."""
     i0 = int(point[0])
-    frame_count = clip_root_pos.shape[0]
+    frame_count = clip_root_pos.shape[1]
     i1 = wp.min(i0 + 1, frame_count - 1)
     w = point[1]
     k = int(point[2])
-    pos = clip_root_pos[i0] * (1.0 - w) + clip_root_pos[i1] * w
+    pos = clip_root_pos[table, i0] * (1.0 - w) + clip_root_pos[table, i1] * w
     if k != 0:
         qz = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), float(k) * cycle_yaw)
-        pos = km.quat_rotate(qz, pos) + cycle_offset(k, cycle_yaw, clip_root_pos[0], clip_root_pos[frame_count - 1])
+        pos = km.quat_rotate(qz, pos) + cycle_offset(k, cycle_yaw, clip_root_pos[table, 0],
+                                                     clip_root_pos[table, frame_count - 1])
     return pos
 
 
 @wp.func
-def sample_joint_rot(clip_joint_rot: wp.array2d(dtype=wp.quat), point: wp.vec3, body: int,
+def sample_joint_rot(clip_joint_rot: wp.array3d(dtype=wp.quat), table: int, point: wp.vec3, body: int,
                      cycle_yaw: float) -> wp.quat:
-    """Local rotation of ``body`` at a sample point; the root (body 0) gets the cycle yaw."""
+    """Local rotation of ``body`` in clip table ``table`` at a sample point; the root (body 0) gets the
+    cycle yaw."""
     i0 = int(point[0])
-    i1 = wp.min(i0 + 1, clip_joint_rot.shape[0] - 1)
-    q = km.quat_slerp(clip_joint_rot[i0, body], clip_joint_rot[i1, body], point[1])
+    i1 = wp.min(i0 + 1, clip_joint_rot.shape[1] - 1)
+    q = km.quat_slerp(clip_joint_rot[table, i0, body], clip_joint_rot[table, i1, body], point[1])
     k = int(point[2])
     if body == 0 and k != 0:
         q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), float(k) * cycle_yaw) * q
@@ -139,9 +145,10 @@ def evaluate_reference_kernel(
     com: wp.array2d(dtype=wp.vec3),
     leg_scale: wp.array(dtype=float),
     root_height_offset: wp.array(dtype=float),
+    table_index: wp.array(dtype=int),
     end_effectors: wp.array(dtype=int),
-    clip_joint_rot: wp.array2d(dtype=wp.quat),
-    clip_root_pos: wp.array(dtype=wp.vec3),
+    clip_joint_rot: wp.array3d(dtype=wp.quat),
+    clip_root_pos: wp.array2d(dtype=wp.vec3),
     clip_fps: float,
     clip_loop: int,
     cycle_yaw: float,
@@ -157,10 +164,13 @@ def evaluate_reference_kernel(
     com_out: wp.array(dtype=wp.vec3),
     end_effector_pos_out: wp.array2d(dtype=wp.vec3),
 ):
-    """One thread per env: the reference state at ``times[env]`` for body ``env % body_total``."""
+    """One thread per env: the reference state at ``times[env]`` for body ``i = env % body_total``, from
+    clip table ``table_index[i]`` (tables (T, F, ·): one shared clip, or one per body after the ground-contact
+    cleanup; root at ``leg_scale[i] * table root + root_height_offset[i]`` up)."""
     e = wp.tid()
     i = e % joint_offset.shape[0]
-    frame_count = clip_joint_rot.shape[0]
+    table = table_index[i]
+    frame_count = clip_joint_rot.shape[1]
     body_count = parents.shape[0]
     t = times[e]
     half = 0.5 / clip_fps
@@ -178,18 +188,17 @@ def evaluate_reference_kernel(
     s_lo = clip_sample_point(t_lo, clip_fps, frame_count, clip_loop)
     s_hi = clip_sample_point(t_hi, clip_fps, frame_count, clip_loop)
     scale = leg_scale[i]
-    root = sample_root_pos(clip_root_pos, s, cycle_yaw) * scale + wp.vec3(0.0, 0.0, root_height_offset[i])
-    root_vel = (sample_root_pos(clip_root_pos, s_hi, cycle_yaw) - sample_root_pos(clip_root_pos, s_lo, cycle_yaw)) * (
-        scale * inv_dt
-    )
+    root = sample_root_pos(clip_root_pos, table, s, cycle_yaw) * scale + wp.vec3(0.0, 0.0, root_height_offset[i])
+    root_vel = (sample_root_pos(clip_root_pos, table, s_hi, cycle_yaw)
+                - sample_root_pos(clip_root_pos, table, s_lo, cycle_yaw)) * (scale * inv_dt)
     com_sum = wp.vec3(0.0, 0.0, 0.0)
     mass_sum = wp.float32(0.0)
     for b in range(body_count):
-        q = sample_joint_rot(clip_joint_rot, s, b, cycle_yaw)
+        q = sample_joint_rot(clip_joint_rot, table, s, b, cycle_yaw)
         rel = wp.vec3(0.0, 0.0, 0.0)
         if dt > 0.0:
-            q_lo = sample_joint_rot(clip_joint_rot, s_lo, b, cycle_yaw)
-            q_hi = sample_joint_rot(clip_joint_rot, s_hi, b, cycle_yaw)
+            q_lo = sample_joint_rot(clip_joint_rot, table, s_lo, b, cycle_yaw)
+            q_hi = sample_joint_rot(clip_joint_rot, table, s_hi, b, cycle_yaw)
             rel = km.angular_velocity(q_lo, q_hi, dt)
         p = parents[b]
         if p < 0:

@@ -52,13 +52,15 @@ class MotionSchema:
     For files (null: detected; see docs/MOTION.md): ``unit`` (m, cm, mm, inch, cmu or metres per unit),
     ``up`` / ``forward`` (the file's axes: x, y, z, -x, -y, -z), ``joint_map`` (a JSON/YAML file, or a
     mapping, of {file joint: canonical body}). ``shapeverse_warp.motion.load_motion(cfg.motion)`` reads
-    them all."""
+    them all. ``ground_contact``: auto | on | off, the per-body ground-contact cleanup of the reference
+    (auto: on for files and the run, off for the embedded walk the shipped policy tracks)."""
 
     clip: str = "walk"
     unit: Optional[str] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
     up: Optional[str] = None  # noqa: UP045
     forward: Optional[str] = None  # noqa: UP045
     joint_map: Any = None
+    ground_contact: str = "auto"
 
 
 def _omegaconf_type(annotation):

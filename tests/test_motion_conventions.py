@@ -403,18 +403,18 @@ def test_walk_in_every_convention(tmp_path, base, rig, axes, unit, factor, rest,
     out = ref.evaluate_clip(0)
     standing = _standing_pelvis_height(base)
     pelvis = out["body_pos"][:, 0, 2]
-    # A rig without toe joints (deepmimic) keeps our toes at rest: at toe-off they reach lower, and the one
-    # constant lift per body raises the pelvis by up to 6 % (see test_stance_foot_on_ground_every_frame).
-    tolerance = 0.07 if rig == "deepmimic" else 0.05
+    # The ground-contact cleanup (on for files) puts the lowest foot on the ground every frame, so the pelvis
+    # follows the source's own dip: the synthetic walk's pelvis spans 0.957-1.020 of its standing height
+    # (bent knees); on our capsule feet, toes levelled at push-off, that is 0.93-1.01.
+    tolerance = 0.075
     assert np.all(np.abs(pelvis / standing - 1.0) < tolerance), (pelvis.min(), pelvis.max(), standing)
     low = _lowest_foot_point(base, out)
     assert abs(low.min()) < 0.01 and low.max() < 0.04, (low.min(), low.max())
 
 
-@pytest.mark.xfail(strict=True, reason="per-frame ground-contact cleanup (stance-foot IK per body) is not built: "
-                                       "the root lift is one constant per body, so the stance foot of a body "
-                                       "whose foot geometry differs from the source's floats up to 3.3 cm")
 def test_stance_foot_on_ground_every_frame(tmp_path, base):
+    """With the per-body ground-contact cleanup (on for motion files), the lowest foot point is at the
+    ground in every frame of a walk; without it (one constant lift per body) it floats up to 3.3 cm."""
     from shapeverse_warp.motion.retarget import ReferenceMotion
 
     clip = load_motion(write_walk_bvh(tmp_path / "w.bvh", "lafan1", rest="lying"))

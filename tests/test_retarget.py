@@ -44,10 +44,12 @@ def _canon(q):
     return rm.quat_canonical(q)
 
 
-@pytest.mark.parametrize("loop,yaw", [(True, 0.4), (True, None), (False, None)])
-def test_kernel_matches_twin(device, rng, bodies, loop, yaw):
+@pytest.mark.parametrize("loop,yaw,contact", [(True, 0.4, "off"), (True, None, "off"), (False, None, "off"),
+                                              (True, 0.4, "on"), (False, None, "on")])
+def test_kernel_matches_twin(device, rng, bodies, loop, yaw, contact):
+    """The kernel against the NumPy twin; with ground contact on, the twin samples the per-body tables."""
     clip = _random_clip(rng, loop=loop, yaw=yaw)
-    ref = ReferenceMotion(clip, bodies, device)
+    ref = ReferenceMotion(clip, bodies, device, ground_contact=contact)
     env_count = 7
     # Times across cycles, negative times and frame boundaries.
     times = np.concatenate([rng.uniform(-0.5, 1.5, size=env_count - 2), [0.0, 3 * clip.duration]]).astype(np.float32)
@@ -60,9 +62,15 @@ def test_kernel_matches_twin(device, rng, bodies, loop, yaw):
                                      b.capsule_center, b.capsule_axis, b.capsule_half_length, b.capsule_radius,
                                      ref.leg_scale.astype(np.float64))
     np.testing.assert_allclose(ref.root_height_offset, offsets, atol=2e-5)
-    want = rr.evaluate_reference(ref.clip.joint_rot, ref.clip.root_pos, clip.fps, clip.loop, ref.cycle_yaw,
-                                 skeleton.BODY_PARENTS, b.joint_offset, b.mass, b.com, ref.leg_scale, offsets,
-                                 END_EFFECTOR_INDICES, times)
+    if contact == "on":
+        tables = (ref.contact.joint_rot, ref.contact.root_pos)
+        scale, lift = np.ones(b.count), np.zeros(b.count)
+        assert ref.contact.joint_rot.shape == (b.count, clip.frame_count, skeleton.BODY_COUNT, 4)
+    else:
+        tables, scale, lift = (ref.clip.joint_rot, ref.clip.root_pos), ref.leg_scale, offsets
+    want = rr.evaluate_reference(*tables, clip.fps, clip.loop, ref.cycle_yaw, skeleton.BODY_PARENTS,
+                                 b.joint_offset, b.mass, b.com, scale, lift, END_EFFECTOR_INDICES, times,
+                                 table_index=ref.table_index)
     for key in ("body_pos", "body_lin_vel", "body_ang_vel", "joint_ang_vel", "com", "end_effector_pos"):
         assert np.all(np.isfinite(got[key])), key
         np.testing.assert_allclose(got[key], want[key], atol=2e-3 if "vel" in key else 1e-4, err_msg=key)
@@ -190,7 +198,8 @@ def test_golden_fk():
     clip = MotionClip("golden", 30.0, rot[None], root[None], loop=False)
     b = select.resolve_bodies(["base"])
     b.joint_offset[0] = offsets
-    ref = ReferenceMotion(clip, b, "cpu", joint_types=skeleton.joint_types(revolute_as_spherical=True))
+    ref = ReferenceMotion(clip, b, "cpu", joint_types=skeleton.joint_types(revolute_as_spherical=True),
+                          ground_contact="off")
     out = ref.evaluate_times([0.0])
     lift = np.array([0.0, 0.0, ref.root_height_offset[0]])
     scale = ref.leg_scale[0]

@@ -162,12 +162,13 @@ def root_height_offsets(clip_joint_rot, clip_root_pos, parents, joint_offset, ca
 
 
 def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, parents, joint_offset, mass, com,
-                       leg_scale, root_height_offset, end_effectors, times):
+                       leg_scale, root_height_offset, end_effectors, times, table_index=None):
     """Twin of ``evaluate_reference_kernel``: reference state of every env at its clip time.
 
     Args:
-        clip_joint_rot: (F, B, 4); clip_root_pos: (F, 3) [m]; fps [Hz]; loop: bool;
-        cycle_yaw: heading change per cycle [rad].
+        clip_joint_rot: (F, B, 4), or (T, F, B, 4) clip tables; clip_root_pos: (F, 3) or (T, F, 3) [m];
+        fps [Hz]; loop: bool; cycle_yaw: heading change per cycle [rad].
+        table_index: (Nb,) table of each body (default: table 0).
         parents: (B,); joint_offset: (Nb, B, 3) [m]; mass: (Nb, B) [kg]; com: (Nb, B, 3) body-frame COM [m].
         leg_scale: (Nb,) root translation scale; root_height_offset: (Nb,) [m].
         end_effectors: body indices, (E,).
@@ -179,10 +180,15 @@ def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, pare
         com (N, 3) [m], end_effector_pos (N, E, 3) [m].
     """
     times = np.asarray(times, dtype=np.float64)
+    tables_rot = np.asarray(clip_joint_rot, dtype=np.float64)
+    tables_root = np.asarray(clip_root_pos, dtype=np.float64)
+    if tables_rot.ndim == 3:
+        tables_rot, tables_root = tables_rot[None], tables_root[None]
     env_count = len(times)
     body_count = len(parents)
     body_total = joint_offset.shape[0]
-    duration = (clip_joint_rot.shape[0] - 1) / fps
+    table_index = np.zeros(body_total, dtype=int) if table_index is None else np.asarray(table_index)
+    duration = (tables_rot.shape[1] - 1) / fps
     half = 0.5 / fps
     out = {
         "body_pos": np.zeros((env_count, body_count, 3)),
@@ -196,6 +202,7 @@ def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, pare
     }
     for e, t in enumerate(times):
         i = e % body_total
+        clip_joint_rot, clip_root_pos = tables_rot[table_index[i]], tables_root[table_index[i]]
         t_lo, t_hi = t - half, t + half
         if not loop:
             t_lo, t_hi = min(max(t_lo, 0.0), duration), min(max(t_hi, 0.0), duration)

@@ -112,8 +112,10 @@ def load_native(path) -> MotionClip:
 FILE_OPTIONS = {"bvh": ("unit", "joint_map", "up", "forward", "scale", "name_map", "name"),
                 "amass": ("unit", "up", "forward", "fps", "name"), "deepmimic": ("name",), "native": ()}
 """Loader options each format takes (others are refused, naming the option)."""
-CONFIG_OPTIONS = ("unit", "joint_map", "up", "forward")
+CONFIG_OPTIONS = ("unit", "joint_map", "up", "forward", "ground_contact")
 """Keys of the ``motion`` config group (besides ``clip``) that are loader options."""
+GROUND_CONTACT = ("auto", "on", "off")
+"""``ground_contact`` values: recorded in ``clip.metadata["ground_contact"]`` for ``ReferenceMotion``."""
 
 
 def load_motion(name_or_path, **options) -> MotionClip:
@@ -123,7 +125,9 @@ def load_motion(name_or_path, **options) -> MotionClip:
     group: ``clip``, ``unit``, ``joint_map``, ``up``, ``forward``; null values are not passed).
     ``options`` go to the format's loader: BVH takes ``unit``, ``joint_map``, ``up``, ``forward``; AMASS
     ``unit``, ``up``, ``forward``, ``fps``. Options that are None are ignored; others for a format that
-    does not take them are an error.
+    does not take them are an error. ``ground_contact`` (``auto``, ``on``, ``off``; every format) is not a
+    loader option: it is recorded in ``clip.metadata["ground_contact"]``, which
+    :class:`~shapeverse_warp.motion.retarget.ReferenceMotion` follows (docs/MOTION.md).
 
     Raises:
         MotionFormatError: unknown name, missing file, an option the format does not take, or a file that
@@ -138,6 +142,19 @@ def load_motion(name_or_path, **options) -> MotionClip:
                 options.setdefault(key, config.get(key))
         name_or_path = config.get("clip")
     options = {k: v for k, v in options.items() if v is not None}
+    contact = options.pop("ground_contact", None)
+    if contact is not None:
+        contact = {True: "on", False: "off"}.get(contact, contact)
+        if str(contact).lower() not in GROUND_CONTACT:
+            raise MotionFormatError(f"motion.ground_contact: expected one of {', '.join(GROUND_CONTACT)}, "
+                                    f"got {contact!r}")
+        clip = _load(name_or_path, options)
+        clip.metadata = {**clip.metadata, "ground_contact": str(contact).lower()}
+        return clip
+    return _load(name_or_path, options)
+
+
+def _load(name_or_path, options: dict) -> MotionClip:
     key = str(name_or_path)
     if key in EMBEDDED and not Path(key).exists():
         _refuse_options(key, "embedded clip", (), options)

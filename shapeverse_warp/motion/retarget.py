@@ -8,6 +8,12 @@ Usage::
 
 ``evaluate`` only launches a kernel (no host synchronisation, no allocation), so it can be captured in a
 CUDA graph. Env ``e`` uses body ``e % bodies.count``.
+
+Ground contact (``ground_contact``: ``"auto"``, ``"on"``, ``"off"``): with it on, every distinct body gets its
+own clip table from :func:`shapeverse_warp.motion.contact.clean_reference` (stance feet on the ground and
+pinned, toes levelled, arms out of the body), computed once here on the host; the device then samples that
+table instead of the shared clip, at the same cost per step. ``"auto"`` is on for motion files and the
+embedded run and off for the embedded walk, which the shipped policy was trained on (docs/MOTION.md).
 """
 
 from __future__ import annotations
@@ -21,6 +27,10 @@ from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.kernels import retarget as kr
 from shapeverse_warp.motion.clip import MotionClip
+
+GROUND_CONTACT_MODES = ("auto", "on", "off")
+AUTO_OFF_EMBEDDED = ("walk",)
+"""Embedded clips that ``ground_contact: auto`` leaves as they are (the shipped policy tracks the walk)."""
 
 END_EFFECTOR_INDICES = np.array([skeleton.body_index(n) for n in skeleton.END_EFFECTORS], dtype=np.int32)
 
@@ -93,14 +103,20 @@ class ReferenceMotion:
         device: Warp device (default: the current one).
         joint_types: joint type per body (B,) used to project the clip onto the hinges (default: the
             skeleton's); pass ``skeleton.joint_types(revolute_as_spherical=True)`` to keep full rotations.
+        ground_contact: ``"auto"``, ``"on"`` or ``"off"``; None: the clip's ``metadata["ground_contact"]``
+            (set by ``load_motion`` from ``motion.ground_contact``), else ``"auto"``.
 
     Attributes:
         leg_scale: root-translation scale per body, body leg length / source leg length, shape (Nb,).
         root_height_offset: root lift per body [m], shape (Nb,): the lowest capsule point over the clip
-            (root at ``leg_scale * clip.root_pos``) then touches z = 0.
+            (root at ``leg_scale * clip.root_pos``) then touches z = 0 (with ground contact on, the tables
+            replace it by a height per frame; this stays the constant lift they start from).
+        ground_contact: whether the cleanup is applied (the resolved mode).
+        contact: the :class:`~shapeverse_warp.motion.contact.CleanReference` of the distinct bodies (None
+            when off); ``table_index`` (Nb,) gives each body's row.
     """
 
-    def __init__(self, clip: MotionClip, bodies: BodyBatch, device=None, joint_types=None):
+    def __init__(self, clip: MotionClip, bodies: BodyBatch, device=None, joint_types=None, ground_contact=None):
         self.device = wp.get_device(device)
         self.clip = clip.close_loop().project_hinges(joint_types)
         self.bodies = bodies
@@ -115,11 +131,19 @@ class ReferenceMotion:
         self._com = wp.array(bodies.com.astype(f32), dtype=wp.vec3, device=d)
         self._leg_scale = wp.array(self.leg_scale, dtype=float, device=d)
         self._end_effectors = wp.array(END_EFFECTOR_INDICES, dtype=int, device=d)
-        self._clip_joint_rot = wp.array(self.clip.joint_rot.astype(f32), dtype=wp.quat, device=d)
-        self._clip_root_pos = wp.array(self.clip.root_pos.astype(f32), dtype=wp.vec3, device=d)
+        self._clip_joint_rot = wp.array(self.clip.joint_rot[None].astype(f32), dtype=wp.quat, device=d)
+        self._clip_root_pos = wp.array(self.clip.root_pos[None].astype(f32), dtype=wp.vec3, device=d)
         self._root_height_offset = wp.zeros(bodies.count, dtype=float, device=d)
         self._compute_root_height_offsets()
         self.root_height_offset = self._root_height_offset.numpy()
+        self.ground_contact = resolve_ground_contact(clip, ground_contact)
+        self.contact = None
+        self.table_index = np.zeros(bodies.count, dtype=np.int32)
+        self._root_scale = self._leg_scale
+        self._root_lift = self._root_height_offset
+        if self.ground_contact:
+            self._apply_ground_contact()
+        self._table_index = wp.array(self.table_index, dtype=int, device=d)
 
     # --- properties ----------------------------------------------------------------------------------
     @property
@@ -140,6 +164,28 @@ class ReferenceMotion:
         """A :class:`ReferenceState` for ``env_count`` envs on this device."""
         return ReferenceState.allocate(env_count, self.device)
 
+    def _apply_ground_contact(self):
+        """Per-body clip tables from the ground-contact cleanup, one per distinct body (host, once)."""
+        from shapeverse_warp.motion.contact import clean_reference
+
+        b = self.bodies
+        key = np.concatenate([b.joint_offset.reshape(b.count, -1), b.capsule_center.reshape(b.count, -1),
+                              b.capsule_axis.reshape(b.count, -1), b.capsule_half_length, b.capsule_radius,
+                              self.leg_scale[:, None], self.root_height_offset[:, None]], axis=1)
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        self.table_index = inverse.reshape(-1).astype(np.int32)
+        u = first
+        self.contact = clean_reference(self.clip, b.joint_offset[u], b.capsule_center[u], b.capsule_axis[u],
+                                       b.capsule_half_length[u], b.capsule_radius[u], self.leg_scale[u],
+                                       self.root_height_offset[u], self.cycle_yaw)
+        d = self.device
+        f32 = np.float32
+        # Tables hold world roots: scale 1, no lift.
+        self._clip_joint_rot = wp.array(self.contact.joint_rot.astype(f32), dtype=wp.quat, device=d)
+        self._clip_root_pos = wp.array(self.contact.root_pos.astype(f32), dtype=wp.vec3, device=d)
+        self._root_scale = wp.array(np.ones(b.count, dtype=f32), dtype=float, device=d)
+        self._root_lift = wp.zeros(b.count, dtype=float, device=d)
+
     # --- launches ------------------------------------------------------------------------------------
     def _compute_root_height_offsets(self):
         b = self.bodies
@@ -157,8 +203,8 @@ class ReferenceMotion:
                 wp.array(b.capsule_half_length.astype(f32), dtype=float, device=d),
                 wp.array(b.capsule_radius.astype(f32), dtype=float, device=d),
                 self._leg_scale,
-                self._clip_joint_rot,
-                self._clip_root_pos,
+                self._clip_joint_rot[0],
+                self._clip_root_pos[0],
             ],
             outputs=[
                 wp.empty(shape, dtype=wp.vec3, device=d),
@@ -184,8 +230,9 @@ class ReferenceMotion:
                 self._joint_offset,
                 self._mass,
                 self._com,
-                self._leg_scale,
-                self._root_height_offset,
+                self._root_scale,
+                self._root_lift,
+                self._table_index,
                 self._end_effectors,
                 self._clip_joint_rot,
                 self._clip_root_pos,
@@ -223,8 +270,9 @@ class ReferenceMotion:
         sub._joint_offset = self._joint_offset[sel]
         sub._mass = self._mass[sel]
         sub._com = self._com[sel]
-        sub._leg_scale = self._leg_scale[sel]
-        sub._root_height_offset = self._root_height_offset[sel]
+        sub._root_scale = self._root_scale[sel]
+        sub._root_lift = self._root_lift[sel]
+        sub._table_index = self._table_index[sel]
         state = ReferenceState.allocate(len(times), self.device)
         sub.evaluate(wp.array(times, dtype=float, device=self.device), state)
         return state.numpy()
@@ -240,6 +288,21 @@ class ReferenceMotion:
         out = self.evaluate_times(times, body)
         out["times"] = times
         return out
+
+
+def resolve_ground_contact(clip: MotionClip, mode=None) -> bool:
+    """Whether the ground-contact cleanup applies: ``mode`` (or the clip's ``metadata["ground_contact"]``,
+    else ``"auto"``); ``"auto"`` is on except for the embedded clips in :data:`AUTO_OFF_EMBEDDED`."""
+    if mode is None:
+        mode = clip.metadata.get("ground_contact", "auto") if isinstance(clip.metadata, dict) else "auto"
+    if isinstance(mode, bool):
+        return mode
+    mode = str(mode).lower()
+    if mode not in GROUND_CONTACT_MODES:
+        raise ValueError(f"ground_contact: expected one of {', '.join(GROUND_CONTACT_MODES)}, got {mode!r}")
+    if mode == "auto":
+        return not (clip.source_format == "embedded" and clip.name in AUTO_OFF_EMBEDDED)
+    return mode == "on"
 
 
 def _cycle(clip: MotionClip):

@@ -1,0 +1,518 @@
+"""Ground-contact cleanup of a retargeted reference, per body (host side, once per `ReferenceMotion`).
+
+The clip's local rotations are shape-independent, so on a body whose legs and feet differ from the
+source's the stance foot floats or sinks, slides, and the hands swing through the thighs. This module
+turns the clip into one table per distinct body — root position per frame (world, metres) and local
+rotations per frame — that the retargeting kernel then samples exactly like the shared clip (no per-step
+cost beyond reading a different table). Steps, for every body and frame (vectorised over both):
+
+1. **Pose as today:** root at ``leg_scale * clip.root_pos`` plus the constant lift, forward kinematics.
+2. **Contact per foot** (ankle + toe capsules), with hysteresis: *ground* when the foot's lowest point is
+   within ``height_on`` of that foot's lowest over the clip (kept until it rises above ``height_off``);
+   *pinned* when also its toe joint moves slower than ``speed_on`` on the ground plane (kept below
+   ``speed_off``). Speeds scale with the clip's root speed (``speed_* = a + b · root speed``), so a run's
+   stance (0.3-1.5 m/s of slide) is found and a sliding source is not forced onto a point it cannot reach.
+   Runs shorter than ``min_frames`` are dropped. Looping clips are labelled over three unrolled cycles.
+3. **Root height per frame:** the pelvis moves by minus the height of the lowest *ground* foot (frames
+   without one interpolate between their neighbours), smoothed over ``smooth_s``.
+4. **Toes flat on the ground:** while a foot is on the ground its toe hinge dorsiflexes as far as needed to
+   keep the toe segment level (the foot rolls over the toe joint at push-off), within the toe's limits.
+5. **Foot targets:** the whole foot (its world orientation kept) is translated by ``d``: vertically so its
+   lowest point is at z = 0 on *ground* frames; on the ground plane so the toe joint stays at the mean of
+   its positions over each *pinned* interval. ``d`` fades to zero over ``blend_s`` outside contact.
+6. **Leg IK:** the knee hinge angle gives the hip-ankle distance (closed form, the solution nearest the
+   source's angle, clamped to the leg's reach), then the hip turns by the shortest arc that points the leg
+   at the target ankle; the ankle's local rotation restores the foot's world orientation.
+7. **Arms out of the body:** forearm and hand capsules (and the upper arm below the chest) against the
+   pelvis, spine, thigh and shank capsules: where they overlap, the shoulder is turned outward (about the
+   pelvis heading's forward axis) by the smallest angle on a 1° grid that clears them by ``arm_clearance``;
+   the angle per frame is max-filtered then averaged over ``smooth_s`` (which never lowers it).
+
+Everything here is NumPy (float64) and runs once; the result is what the device evaluates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shapeverse_warp.body import skeleton
+from shapeverse_warp.kernels.reference import math as rm
+
+_Z = np.array([0.0, 0.0, 1.0])
+_X = np.array([1.0, 0.0, 0.0])
+
+ARM_BODIES = {side: tuple(skeleton.body_index(f"{side}_{p}") for p in ("shoulder", "elbow", "wrist"))
+              for side in ("left", "right")}
+ARM_OBSTACLES = ("pelvis", "spine1", "spine2", "left_hip", "right_hip", "left_knee", "right_knee")
+"""Capsules the arm capsules must stay out of; forearm and hand also avoid ``spine3`` (the chest, which the
+upper arm meets at the shoulder by construction)."""
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """Thresholds of the cleanup (see the module docstring)."""
+
+    height_on: float = 0.02
+    height_off: float = 0.04
+    speed_on: tuple[float, float] = (0.2, 0.35)
+    speed_off: tuple[float, float] = (0.3, 0.5)
+    min_frames: int = 3
+    blend_s: float = 0.1
+    smooth_s: float = 0.05
+    arm_clearance: float = 0.005
+    arm_max_deg: float = 45.0
+
+
+@dataclass
+class CleanReference:
+    """Per-body tables: ``root_pos`` (U, F, 3) world [m], ``joint_rot`` (U, F, B, 4) local rotations,
+    ``ground`` / ``pinned`` (U, F, 2) contact labels (left, right foot), ``shoulder_deg`` (U, F, 2)."""
+
+    root_pos: np.ndarray
+    joint_rot: np.ndarray
+    ground: np.ndarray
+    pinned: np.ndarray
+    shoulder_deg: np.ndarray
+
+
+def _axis_angle(axis, angle):
+    """Quaternions of rotations by ``angle`` [rad] (...) about unit ``axis`` (..., 3), broadcast."""
+    angle = np.asarray(angle, dtype=np.float64)[..., None]
+    axis = np.asarray(axis, dtype=np.float64)
+    xyz = axis * np.sin(0.5 * angle)
+    return np.concatenate([xyz, np.broadcast_to(np.cos(0.5 * angle), xyz.shape[:-1] + (1,))], -1)
+
+
+# --- geometry --------------------------------------------------------------------------------------------
+
+def forward_kinematics(joint_offset, root_pos, joint_rot):
+    """Batched FK: offsets (U, B, 3), root (U, F, 3), local rotations (U, F, B, 4) -> (pos, quat) (U, F, B, ·)."""
+    u, f, b = joint_rot.shape[:3]
+    pos = np.zeros((u, f, b, 3))
+    quat = np.zeros((u, f, b, 4))
+    for k, p in enumerate(skeleton.BODY_PARENTS):
+        if p < 0:
+            pos[:, :, k] = root_pos
+            quat[:, :, k] = joint_rot[:, :, k]
+        else:
+            pos[:, :, k] = pos[:, :, p] + rm.quat_rotate(quat[:, :, p], joint_offset[:, None, k])
+            quat[:, :, k] = rm.quat_mul(quat[:, :, p], joint_rot[:, :, k])
+    return pos, quat
+
+
+def capsule_segment(pos, quat, center, axis, half):
+    """World end points of capsules: body pos (..., 3), quat (..., 4), body-frame centre/axis/half-length."""
+    c = pos + rm.quat_rotate(quat, center)
+    a = rm.quat_rotate(quat, axis) * half[..., None]
+    return c - a, c + a
+
+
+def capsule_low(pos, quat, center, axis, half, radius):
+    """Lowest z of capsules (same shapes as :func:`capsule_segment`)."""
+    c = pos + rm.quat_rotate(quat, center)
+    a = rm.quat_rotate(quat, axis)
+    return c[..., 2] - np.abs(a[..., 2]) * half - radius
+
+
+def segment_distance(p0, p1, q0, q1):
+    """Distance between segments p0-p1 and q0-q1 (..., 3), clamped closest points (Ericson's method)."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.sum(d1 * d1, -1)
+    e = np.sum(d2 * d2, -1)
+    f = np.sum(d2 * r, -1)
+    c = np.sum(d1 * r, -1)
+    b = np.sum(d1 * d2, -1)
+    denom = a * e - b * b
+    eps = 1e-12
+    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
+    t = (b * s + f) / np.maximum(e, eps)
+    s_low = np.clip(-c / np.maximum(a, eps), 0.0, 1.0)
+    s_high = np.clip((b - c) / np.maximum(a, eps), 0.0, 1.0)
+    s = np.where(t < 0.0, s_low, np.where(t > 1.0, s_high, s))
+    t = np.clip(t, 0.0, 1.0)
+    return np.linalg.norm(p0 + d1 * s[..., None] - (q0 + d2 * t[..., None]), axis=-1)
+
+
+# --- labels over time ------------------------------------------------------------------------------------
+
+def hysteresis(enter, stay):
+    """Boolean state per frame (..., F): on where ``enter``, kept while ``stay``."""
+    out = np.zeros(enter.shape, dtype=bool)
+    state = np.zeros(enter.shape[:-1], dtype=bool)
+    for f in range(enter.shape[-1]):
+        state = np.where(state, stay[..., f], enter[..., f])
+        out[..., f] = state
+    return out
+
+
+def _runs(mask):
+    """(start, stop) of the True runs of a 1-D mask."""
+    padded = np.concatenate([[False], mask, [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def _drop_short(mask, min_frames):
+    out = mask.copy()
+    for row in np.ndindex(mask.shape[:-1]):
+        for a, b in _runs(mask[row]):
+            if b - a < min_frames:
+                out[row][a:b] = False
+    return out
+
+
+def _fade(values, mask, frames):
+    """``values`` (..., F, C) kept where ``mask`` (..., F), faded linearly to 0 over ``frames`` frames on
+    both sides of every run, zero elsewhere (two neighbouring fades are summed, at most full weight)."""
+    out = np.zeros_like(values)
+    total = np.zeros(values.shape[:-1])
+    n = values.shape[-2]
+    for row in np.ndindex(mask.shape[:-1]):
+        for a, b in _runs(mask[row]):
+            out[row][a:b] = values[row][a:b]
+            total[row][a:b] = 1.0
+            for k in range(1, frames + 1):
+                w = 1.0 - k / (frames + 1)
+                for frame, edge in ((a - k, a), (b - 1 + k, b - 1)):
+                    if 0 <= frame < n and not mask[row][frame]:
+                        out[row][frame] += w * values[row][edge]
+                        total[row][frame] += w
+    scale = np.where(total > 1.0, total, 1.0)
+    return out / scale[..., None]
+
+
+def _smooth(x, frames, loop_period=None):
+    """Moving average over ±frames along the last axis (periodic with ``loop_period`` frames)."""
+    if frames <= 0:
+        return x
+    kernel = np.ones(2 * frames + 1) / (2 * frames + 1)
+    return _filter(x, frames, loop_period, lambda w: np.tensordot(w, kernel, axes=([-1], [0])))
+
+
+def _max_filter(x, frames, loop_period=None):
+    if frames <= 0:
+        return x
+    return _filter(x, frames, loop_period, lambda w: w.max(axis=-1))
+
+
+def _filter(x, frames, loop_period, reduce):
+    if loop_period is not None:
+        body = x[..., :loop_period]
+        ext = np.concatenate([body[..., -frames:], body, body[..., :frames]], axis=-1)
+    else:
+        ext = np.concatenate([np.repeat(x[..., :1], frames, -1), x, np.repeat(x[..., -1:], frames, -1)], -1)
+    windows = np.lib.stride_tricks.sliding_window_view(ext, 2 * frames + 1, axis=-1)
+    out = reduce(windows)
+    if loop_period is not None:
+        out = np.concatenate([out, out[..., :x.shape[-1] - loop_period]], axis=-1)
+    return out
+
+
+# --- the cleanup -----------------------------------------------------------------------------------------
+
+def _cycle_map(root, psi, k):
+    """Points (..., 3) moved by the cycle map ``k`` times: ``x -> R_z(ψ)(x - p0) + pL`` (ground plane)."""
+    p0 = root[:, 0] * np.array([1.0, 1.0, 0.0])
+    pl = root[:, -1] * np.array([1.0, 1.0, 0.0])
+    step_from, step_to, yaw = (p0, pl, psi) if k > 0 else (pl, p0, -psi)
+    rot = _axis_angle(_Z, yaw)
+
+    def apply(x):
+        for _ in range(abs(k)):
+            x = rm.quat_rotate(rot, x - step_from[:, None]) + step_to[:, None]
+        return x
+
+    return apply
+
+
+def _unroll(x, loop, period):
+    """Three cycles (previous, this, next) of a per-frame array (U, F, ...) for a looping clip."""
+    if not loop:
+        return x
+    return np.concatenate([x[:, :period]] * 3, axis=1)
+
+
+def _labels(low, speed_u, root_speed, loop, period, s: ContactSettings):
+    """(ground, pinned) per frame (U, F) from a foot's lowest point (U, F) and its toe speed over the
+    unrolled cycles."""
+    rel = low - low.min(axis=1, keepdims=True)
+    v_on = s.speed_on[0] + s.speed_on[1] * root_speed
+    v_off = s.speed_off[0] + s.speed_off[1] * root_speed
+    rel_u = _unroll(rel, loop, period)
+    ground = hysteresis(rel_u < s.height_on, rel_u < s.height_off)
+    pinned = hysteresis(ground & (speed_u < v_on), ground & (speed_u < v_off))
+    ground, pinned = _drop_short(ground, s.min_frames), _drop_short(pinned, s.min_frames)
+    return _middle(ground, loop, period), _middle(pinned, loop, period)
+
+
+def _speed(x, fps):
+    """Central-difference speed on the ground plane of positions (U, F, 3) -> (U, F)."""
+    if x.shape[1] < 2:
+        return np.zeros(x.shape[:2])
+    return np.linalg.norm(np.gradient(x[..., :2], axis=1) * fps, axis=-1)
+
+
+def _unroll_points(x, root, psi, loop, period):
+    """Positions (U, F, 3) over three cycles (the neighbours through the cycle map) for loops."""
+    if not loop:
+        return x
+    body = x[:, :period]
+    return np.concatenate([_cycle_map(root, psi, -1)(body), body, _cycle_map(root, psi, 1)(body)], axis=1)
+
+
+def _middle(x, loop, period):
+    """The middle cycle of an unrolled per-frame array, the wrap frame appended."""
+    if not loop:
+        return x
+    mid = x[:, period:2 * period]
+    return np.concatenate([mid, mid[:, :1]], axis=1)
+
+
+def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_half_length, capsule_radius,
+                    leg_scale, lift, cycle_yaw, settings: ContactSettings | None = None) -> CleanReference:
+    """Per-body ground-contact cleanup (module docstring). Body arrays have a leading (U,) axis; ``clip``
+    is the hinge-projected, loop-closed clip the kernel would otherwise sample; ``lift`` (U,) the
+    constant root lift [m]; ``cycle_yaw`` [rad] the clip's heading change per cycle."""
+    s = settings or ContactSettings()
+    off, center, axis, half, radius = (np.asarray(a, dtype=np.float64) for a in (
+        joint_offset, capsule_center, capsule_axis, capsule_half_length, capsule_radius))
+    u = off.shape[0]
+    frames = clip.frame_count
+    fps = clip.fps
+    loop = bool(clip.loop) and frames > 2
+    period = frames - 1
+    rot = np.repeat(clip.joint_rot[None].astype(np.float64), u, axis=0)
+    root = np.asarray(leg_scale, dtype=np.float64)[:, None, None] * clip.root_pos[None]
+    root[..., 2] += np.asarray(lift, dtype=np.float64)[:, None]
+    pos, quat = forward_kinematics(off, root, rot)
+    root_speed = clip.path_speed() * float(np.mean(leg_scale)) if clip.duration > 0 else 0.0
+
+    sides = ("left", "right")
+    idx = {side: {p: skeleton.body_index(f"{side}_{p}") for p in ("hip", "knee", "ankle", "toe")} for side in sides}
+
+    def body_low(k, p=None, q=None):
+        p = pos[:, :, k] if p is None else p
+        q = quat[:, :, k] if q is None else q
+        return capsule_low(p, q, center[:, None, k], axis[:, None, k], half[:, None, k], radius[:, None, k])
+
+    def foot_low(side):
+        return np.minimum(body_low(idx[side]["ankle"]), body_low(idx[side]["toe"]))
+
+    psi = float(cycle_yaw) if loop else 0.0
+    blend = max(1, int(round(s.blend_s * fps)))
+    smooth = int(round(s.smooth_s * fps))
+    span = period if loop else None
+    source_rot = rot.copy()
+
+    def labels():
+        ground = np.zeros((u, frames, 2), dtype=bool)
+        pinned = np.zeros((u, frames, 2), dtype=bool)
+        for j, side in enumerate(sides):
+            speed = _speed(_unroll_points(pos[:, :, idx[side]["toe"]], root, psi, loop, period), fps)
+            ground[..., j], pinned[..., j] = _labels(foot_low(side), speed, root_speed, loop, period, s)
+        return ground, pinned
+
+    # 2. + 4. Contact labels, and toes levelled while on the ground; labelled again on the levelled feet
+    # (a toe that pointed down at push-off no longer sets the foot's lowest height).
+    for _ in range(2):
+        ground, pinned = labels()
+        weights = np.stack([_fade_loop(ground[..., j, None].astype(np.float64), ground[..., j], blend, loop,
+                                       period)[..., 0] for j in range(2)], axis=-1)
+        for j, side in enumerate(sides):
+            _level_toe(rot, source_rot, quat, idx[side]["ankle"], idx[side]["toe"], weights[..., j])
+        pos, quat = forward_kinematics(off, root, rot)
+
+    # 3. Root height per frame: the lowest ground foot touches z = 0.
+    lows = np.stack([foot_low(side) for side in sides], axis=-1)
+    masked = np.where(ground, lows, np.inf).min(axis=-1)
+    root[..., 2] += _smooth(_interpolate_gaps(-masked, np.isfinite(masked), loop, period), smooth, span)
+    pos, quat = forward_kinematics(off, root, rot)
+
+    # 5. Foot targets (world positions of the ankle joints).
+    targets = []
+    for j, side in enumerate(sides):
+        ankle, toe = idx[side]["ankle"], idx[side]["toe"]
+        low = foot_low(side)
+        d = np.zeros((u, frames, 3))
+        d[..., 2:] = _fade_loop(np.where(ground[..., j], -low, 0.0)[..., None], ground[..., j], blend, loop, period)
+        d[..., 2] = np.maximum(d[..., 2], -low)  # never below the ground
+        ext = _unroll_points(pos[:, :, toe], root, psi, loop, period)
+        mask = _unroll(pinned[..., j], loop, period)
+        pin_d = np.zeros(ext.shape[:2] + (2,))
+        for i in range(u):
+            for a, b in _runs(mask[i]):
+                pin_d[i, a:b] = ext[i, a:b, :2].mean(axis=0) - ext[i, a:b, :2]
+        d[..., :2] = _middle(_fade(pin_d, mask, blend), loop, period)
+        if psi != 0.0:  # the wrap frame is the next cycle's first: its offset turned by the cycle yaw
+            d[:, -1] = rm.quat_rotate(_axis_angle(_Z, psi), d[:, -1])
+        targets.append((pos[:, :, ankle] + d, (np.abs(d).max(axis=-1) > 0.0) | (weights[..., j] > 0.0)))
+
+    # The pelvis comes down where a target is out of the leg's reach (98 % of full extension).
+    drop = np.zeros((u, frames))
+    for (target, active), side in zip(targets, sides):
+        hip = idx[side]["hip"]
+        reach = 0.98 * (np.linalg.norm(off[:, idx[side]["knee"]], axis=-1)
+                        + np.linalg.norm(off[:, idx[side]["ankle"]], axis=-1))[:, None]
+        dxy = np.linalg.norm((target - pos[:, :, hip])[..., :2], axis=-1)
+        top = target[..., 2] + np.sqrt(np.maximum(reach ** 2 - dxy ** 2, 0.0))
+        drop = np.maximum(drop, np.where(active, pos[:, :, hip, 2] - top, 0.0))
+    if np.any(drop > 0.0):
+        root[..., 2] -= np.maximum(_smooth(_max_filter(drop, smooth, span), smooth, span), drop)
+        pos, quat = forward_kinematics(off, root, rot)
+
+    # 6. Leg IK.
+    for (target, active), side in zip(targets, sides):
+        _leg_ik(rot, pos, quat, off, idx[side]["hip"], idx[side]["knee"], idx[side]["ankle"], target, active)
+    pos, quat = forward_kinematics(off, root, rot)
+
+    # 7. Arms.
+    shoulder_deg = _arms(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period)
+    return CleanReference(root, rot, ground, pinned, shoulder_deg)
+
+
+def _interpolate_gaps(values, has, loop, period):
+    """Per row (U, F): ``values`` where ``has``, linear in between (periodic for loops), 0 without any."""
+    out = np.zeros(values.shape)
+    t = np.arange(values.shape[1], dtype=np.float64)
+    for i in range(values.shape[0]):
+        known = has[i]
+        if loop:
+            known = known.copy()
+            known[-1] = False  # the wrap frame repeats frame 0
+        if not known.any():
+            continue
+        tt, vv = t[known], values[i, known]
+        if loop:
+            tt, vv = np.concatenate([tt - period, tt, tt + period]), np.tile(vv, 3)
+        out[i] = np.interp(t, tt, vv)
+    return out
+
+
+def _level_toe(rot, source_rot, quat, ankle, toe, weight):
+    """Toe hinge (in place on ``rot``): the source's angle dorsiflexed, with ``weight`` (U, F) in [0, 1],
+    as far as levels the toe segment, within the toe's limits (or the source's range where wider)."""
+    axis = skeleton.joint_axes()[toe]
+    lo, hi = np.radians(skeleton.SKELETON[toe].limit_deg)
+    x_axis, z_axis = rm.quat_rotate(quat[:, :, ankle], _X), rm.quat_rotate(quat[:, :, ankle], _Z)
+    theta = rm.quat_twist_angle(source_rot[:, :, toe], axis)
+    # +X turned about the toe axis (-Y) by θ is (cos θ, 0, sin θ): level when cos θ x_z + sin θ z_z = 0.
+    flat = np.arctan2(-x_axis[..., 2], z_axis[..., 2])
+    new = np.clip(theta + weight * np.maximum(0.0, flat - theta), min(theta.min(), lo), max(theta.max(), hi))
+    rot[:, :, toe] = _axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
+
+
+def _fade_loop(values, mask, frames, loop, period):
+    """:func:`_fade` over three unrolled cycles for loops (the wrap is not an edge)."""
+    if not loop:
+        return _fade(values, mask, frames)
+    ext = _fade(np.concatenate([values[:, :period]] * 3, 1), np.concatenate([mask[:, :period]] * 3, 1), frames)
+    mid = ext[:, period:2 * period]
+    return np.concatenate([mid, mid[:, :1]], axis=1)
+
+
+def _leg_ik(rot, pos, quat, off, hip, knee, ankle, target, active):
+    """Two-bone IK in place on ``rot`` where ``active`` (U, F): hip (ball) and knee (hinge) put the ankle
+    joint at ``target`` (U, F, 3); the ankle's world orientation is kept."""
+    k_axis = skeleton.joint_axes()[knee]
+    ok = off[:, None, knee]  # (U, 1, 3) knee offset in the hip frame
+    oa = off[:, None, ankle]
+    q_hip, q_ankle = quat[:, :, hip], quat[:, :, ankle]
+    u_vec = rm.quat_rotate_inv(q_hip, target - pos[:, :, hip])
+    dist = np.linalg.norm(u_vec, axis=-1)
+    # |ok + R_y(φ) oa|² = |ok|² + |oa|² + 2 (C + A cos φ + B sin φ)
+    a = ok[..., 0] * oa[..., 0] + ok[..., 2] * oa[..., 2]
+    b = ok[..., 0] * oa[..., 2] - ok[..., 2] * oa[..., 0]
+    c = ok[..., 1] * oa[..., 1]
+    r = np.sqrt(a * a + b * b)
+    alpha = np.arctan2(b, a)
+    rhs = (dist ** 2 - np.sum(ok * ok, -1) - np.sum(oa * oa, -1)) / 2.0 - c
+    delta = np.arccos(np.clip(rhs / np.maximum(r, 1e-9), -1.0, 1.0))
+    phi_src = rm.quat_twist_angle(rot[:, :, knee], k_axis)
+    candidates = np.stack([alpha + delta, alpha - delta], axis=-1)
+    wrapped = (candidates - phi_src[..., None] + np.pi) % (2 * np.pi) - np.pi
+    phi = phi_src + np.take_along_axis(wrapped, np.abs(wrapped).argmin(-1)[..., None], -1)[..., 0]
+    q_knee = _axis_angle(np.broadcast_to(k_axis, phi.shape + (3,)), phi)
+    w_vec = ok + rm.quat_rotate(q_knee, oa)
+    arc = _shortest_arc(w_vec, u_vec)
+    q_hip_new = rm.quat_mul(q_hip, arc)
+    parent = skeleton.BODY_PARENTS[hip]
+    local_hip = rm.quat_mul(rm.quat_conj(quat[:, :, parent]), q_hip_new)
+    q_knee_world = rm.quat_mul(q_hip_new, q_knee)
+    local_ankle = rm.quat_mul(rm.quat_conj(q_knee_world), q_ankle)
+    m = active[..., None]
+    rot[:, :, hip] = np.where(m, local_hip, rot[:, :, hip])
+    rot[:, :, knee] = np.where(m, q_knee, rot[:, :, knee])
+    rot[:, :, ankle] = np.where(m, rm.quat_normalize(local_ankle), rot[:, :, ankle])
+
+
+def _shortest_arc(a, b):
+    """Rotation taking direction ``a`` onto ``b`` (..., 3) along the shortest arc."""
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
+    w = 1.0 + np.sum(a * b, -1, keepdims=True)
+    q = np.concatenate([np.cross(a, b), w], -1)
+    # anti-parallel: 180° about any axis normal to a (legs never need it; kept finite)
+    flip = w[..., 0] < 1e-9
+    if np.any(flip):
+        normal = np.cross(a, np.where(np.abs(a[..., :1]) < 0.9, _X, np.array([0.0, 1.0, 0.0])))
+        q[flip] = np.concatenate([normal[flip] / np.linalg.norm(normal[flip], axis=-1, keepdims=True),
+                                  np.zeros((int(flip.sum()), 1))], -1)
+    return rm.quat_normalize(q)
+
+
+def arm_pairs():
+    """(arm body, obstacle body) pairs the arm cleanup keeps apart."""
+    pairs = []
+    chest = skeleton.body_index("spine3")
+    for side in ("left", "right"):
+        shoulder, elbow, wrist = ARM_BODIES[side]
+        for arm in (shoulder, elbow, wrist):
+            for name in ARM_OBSTACLES:
+                pairs.append((arm, skeleton.body_index(name)))
+        pairs += [(elbow, chest), (wrist, chest)]
+    return pairs
+
+
+def _arms(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period):
+    u, frames = rot.shape[:2]
+    out = np.zeros((u, frames, 2))
+    grid = np.radians(np.arange(0.0, s.arm_max_deg + 0.5, 1.0))
+    pairs = arm_pairs()
+    forward = rm.quat_rotate(rm.heading_quat(quat[:, :, 0]), _X)  # (U, F, 3)
+
+    def seg(k, p, q):
+        return capsule_segment(p, q, center[:, None, None, k], axis[:, None, None, k], half[:, None, None, k])
+
+    for j, side in enumerate(("left", "right")):
+        shoulder, elbow, wrist = ARM_BODIES[side]
+        sign = 1.0 if side == "left" else -1.0
+        turn = _axis_angle(forward[:, :, None], sign * grid[None, None, :])  # (U, F, K, 4)
+        q_s = rm.quat_mul(turn, quat[:, :, None, shoulder])
+        q_e = rm.quat_mul(q_s, rot[:, :, None, elbow])
+        q_w = rm.quat_mul(q_e, rot[:, :, None, wrist])
+        p_s = np.broadcast_to(pos[:, :, None, shoulder], q_s.shape[:-1] + (3,))
+        p_e = p_s + rm.quat_rotate(q_s, off[:, None, None, elbow])
+        p_w = p_e + rm.quat_rotate(q_e, off[:, None, None, wrist])
+        posed = {shoulder: (p_s, q_s), elbow: (p_e, q_e), wrist: (p_w, q_w)}
+        clear = np.ones(q_s.shape[:-1], dtype=bool)
+        for arm, obstacle in pairs:
+            if arm not in posed:
+                continue
+            a0, a1 = seg(arm, *posed[arm])
+            b0, b1 = seg(obstacle, pos[:, :, None, obstacle], quat[:, :, None, obstacle])
+            gap = segment_distance(a0, a1, b0, b1) - radius[:, None, None, arm] - radius[:, None, None, obstacle]
+            clear &= gap >= s.arm_clearance
+        first = np.where(clear.any(-1), clear.argmax(-1), len(grid) - 1)
+        need = grid[first]
+        angle = _smooth(_max_filter(need, smooth, period if loop else None), smooth, period if loop else None)
+        angle = np.maximum(angle, need)
+        out[..., j] = np.degrees(angle)
+        turn = _axis_angle(forward, sign * angle)
+        collar = skeleton.BODY_PARENTS[shoulder]
+        q_new = rm.quat_mul(turn, quat[:, :, shoulder])
+        rot[:, :, shoulder] = np.where((angle > 0.0)[..., None],
+                                       rm.quat_normalize(rm.quat_mul(rm.quat_conj(quat[:, :, collar]), q_new)),
+                                       rot[:, :, shoulder])
+    return out
