@@ -35,6 +35,9 @@ SECONDS = 5.0
 # over these 5 s and three phases: 34-47 mm. The bound leaves room for solver-level noise, not for a change
 # of gait.
 MPJPE_BOUND_MM = 55.0
+# walk_theta tracks less closely (its reward weights energy by θ up to 1), worst from clip time 0: measured
+# 62-87 mm from phase 0 and 41-50 mm from the other two for base, large_1, large_2.
+THETA_MPJPE_BOUND_MM = 100.0
 
 
 def _compose(overrides):
@@ -43,36 +46,47 @@ def _compose(overrides):
         return compose(config_name="config", overrides=overrides)
 
 
-@pytest.fixture(scope="module")
-def shipped_rollout():
-    cfg = _compose(["+experiment=population", "train.device=cpu"])
-    env = build_env(cfg, "cpu", body_specs=BODIES, num_envs=len(BODIES) * len(PHASES), random_start=False,
+def _rollout(experiment: str, policy_name: str, bodies: list[str]):
+    cfg = _compose([f"+experiment={experiment}", "train.device=cpu"])
+    env = build_env(cfg, "cpu", body_specs=bodies, num_envs=len(bodies) * len(PHASES), random_start=False,
                     max_episode_length=10**9)
-    env.set_start_phases(np.repeat(PHASES, len(BODIES)))
-    policy, _, meta = load_policy(resolve_checkpoint("pretrained"), device="cpu")
+    env.set_start_phases(np.repeat(PHASES, len(bodies)))
+    env.set_theta(env.theta_np.copy())  # each body's shape θ, not sampled
+    policy, _, meta = load_policy(resolve_checkpoint(policy_name), device="cpu")
     assert (meta["num_obs"], meta["num_actions"]) == (env.num_obs, env.num_actions)
-    rollout = rollout_policy(env, policy, int(round(SECONDS / env.frame_dt)))
-    return env, rollout
+    return env, rollout_policy(env, policy, int(round(SECONDS / env.frame_dt)))
 
 
-def test_shipped_policy_keeps_bodies_walking_from_three_phases(shipped_rollout):
-    env, rollout = shipped_rollout
+def _assert_walks(env, rollout, bodies: list[str], mpjpe_bound_mm: float) -> None:
     pelvis, head = skeleton.body_index("pelvis"), skeleton.body_index("head")
     ref_pos = rollout.reference_pos
-    # Standing heights from the reference itself at the first frame of each env (the clip's own pose).
     for i in range(env.num_envs):
-        name = f"{env.bodies.names[i]} from phase {PHASES[i // len(BODIES)]:.2f}"
+        name = f"{env.bodies.names[i]} from phase {PHASES[i // len(bodies)]:.2f}"
         assert not rollout.done[:, i].any(), f"{name}: terminated at frame {np.argmax(rollout.done[:, i])}"
-        # Independent fall check: pelvis and head stay within 25 % of the reference's heights.
+        # Independent fall check: pelvis and head stay above 75 % of the reference's heights.
         for b in (pelvis, head):
             sim_z, ref_z = rollout.body_pos[:, i, b, 2], ref_pos[:, i, b, 2]
             assert np.all(sim_z > 0.75 * ref_z), f"{name}: {skeleton.BODY_NAMES[b]} fell to {sim_z.min():.2f} m"
         err_mm = 1000.0 * np.linalg.norm(rollout.body_pos[:, i] - ref_pos[:, i], axis=-1).mean()
-        assert err_mm < MPJPE_BOUND_MM, f"{name}: MPJPE {err_mm:.1f} mm >= {MPJPE_BOUND_MM} mm"
+        assert err_mm < mpjpe_bound_mm, f"{name}: MPJPE {err_mm:.1f} mm >= {mpjpe_bound_mm} mm"
         # It walks, not stands: the pelvis travels forward with the reference (≈ 1 m/s for the walk).
         travel = rollout.body_pos[-1, i, pelvis, 0] - rollout.body_pos[0, i, pelvis, 0]
         ref_travel = ref_pos[-1, i, pelvis, 0] - ref_pos[0, i, pelvis, 0]
         assert travel > 0.8 * ref_travel > 0.0, f"{name}: travelled {travel:.2f} m of the reference's {ref_travel:.2f}"
+
+
+def test_shipped_policy_keeps_bodies_walking_from_three_phases():
+    env, rollout = _rollout("population", "pretrained", BODIES)
+    _assert_walks(env, rollout, BODIES, MPJPE_BOUND_MM)
+
+
+def test_theta_conditioned_policy_keeps_walking_at_shape_theta():
+    """``pretrained:walk_theta`` at each body's shape θ. Measured (CPU, these 5 s and phases): base, large_1
+    and large_2 walk from all three; small_1 falls from clip time 0 (docs/TRAINING.md), so it is not part
+    of this guard."""
+    bodies = ["base", "large_1", "large_2"]
+    env, rollout = _rollout("theta_population", "pretrained:walk_theta", bodies)
+    _assert_walks(env, rollout, bodies, THETA_MPJPE_BOUND_MM)
 
 
 def test_pretrained_names_resolve_and_are_checked(tmp_path, monkeypatch):

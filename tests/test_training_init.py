@@ -105,3 +105,20 @@ def test_prune_keeps_the_newest_and_the_one_latest_names(tmp_path):
     deleted = prune_checkpoints(tmp_path, keep=2)
     assert sorted(p.name for p in deleted) == ["model_1.pt", "model_10.pt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["latest", "model_11.pt", "model_12.pt", "model_2.pt"]
+
+
+def test_evaluation_lands_in_the_checkpoints_run_directory(tmp_path):
+    from shapeverse_warp.evaluation import checkpoint_run_dir, default_output_argv
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "model_3.pt").write_bytes(b"x")
+    (run / "checkpoints" / "latest").write_text("model_3.pt\n")
+    for given in (run, run / "checkpoints", run / "checkpoints" / "latest", run / "checkpoints" / "model_3.pt"):
+        assert checkpoint_run_dir(given) == run, given
+    assert checkpoint_run_dir("pretrained") is None and checkpoint_run_dir(tmp_path) is None
+    argv = ["+experiment=large_bmi", f"checkpoint={run / 'checkpoints' / 'latest'}"]
+    assert default_output_argv(argv) == [*argv, f"hydra.run.dir={run / 'evaluation'}"]
+    told = [*argv, "hydra.run.dir=elsewhere"]
+    assert default_output_argv(told) == told
+    assert default_output_argv(["checkpoint=pretrained"]) == ["checkpoint=pretrained"]
