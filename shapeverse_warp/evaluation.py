@@ -184,18 +184,29 @@ def phase_table(rollout: Rollout, body_count: int, phases: np.ndarray, clip_dura
 def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictConfig, report) -> dict:
     """Every body at each θ of ``sweep``: ``theta_sweep.json``/``.png`` and a section appended to the
     report (when there is one)."""
+    from shapeverse_warp.analysis.plots import plot_gait_cycle
     from shapeverse_warp.analysis.report import analyze_run, literature_comparison
     from shapeverse_warp.analysis.theta_study import sweep_rows, write_theta_study
 
-    rows, comparisons = [], {}
+    names = list(env.bodies.names)
+    reference = reference_rollout(env, names.index("base") if "base" in names else 0,
+                                  max(cfg.export.seconds, 4.0 * env.reference.duration))
+    rows, comparisons, figures = [], {}, {}
     for theta in sweep:
         rollout, table = evaluate_at(float(theta))
-        analyses, _, _ = analyze_run(rollout, skip_seconds=cfg.export.settle_seconds)
+        analyses, ref_gait, _ = analyze_run(rollout, reference_rollout=reference,
+                                            skip_seconds=cfg.export.settle_seconds)
         rows += sweep_rows(theta, analyses, table)
         comparisons[theta] = literature_comparison(analyses)
+        if theta in (min(sweep), max(sweep)):  # Figure 2 at both ends of the sweep
+            name = f"gait_cycle_theta_{theta:g}.png"
+            plot_gait_cycle(out_dir / name, {a.name: a.gait for a in analyses}, ref_gait,
+                            title=f"{rollout.clip_name} at θ = {theta:g}: one gait cycle per body")
+            figures[theta] = name
         log.info("θ = %g: %s", theta, ", ".join(f"{name} success {row['success_rate']:.2f}"
                                                  for name, row in table.items()))
-    paths, section = write_theta_study(out_dir, rows, comparisons, observes_theta=bool(env.cfg.observe_theta))
+    paths, section = write_theta_study(out_dir, rows, comparisons, observes_theta=bool(env.cfg.observe_theta),
+                                       figures=figures)
     if report is not None:
         from shapeverse_warp.io.atomic import atomic_write_text
 

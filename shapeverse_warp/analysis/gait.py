@@ -495,6 +495,25 @@ def analyze_gait(
     )
 
 
+def phase_lag_percent(curves: np.ndarray, reference_curves: np.ndarray) -> float:
+    """How far a body's mean knee curve lags the reference's [% of the gait cycle]: the circular shift s
+    (−50 ≤ s < 50) that maximizes the correlation of body(t) with reference(t − s). Positive: the body's
+    flexion comes later in its cycle than the reference's. NaN without a complete cycle on either side.
+
+    Both inputs: knee curves per cycle (C, 101), 0..100 % (the last sample repeats the first phase).
+    """
+    curves, reference_curves = np.asarray(curves, dtype=float), np.asarray(reference_curves, dtype=float)
+    if curves.ndim != 2 or reference_curves.ndim != 2 or not len(curves) or not len(reference_curves):
+        return float("nan")
+    body = curves.mean(axis=0)[:-1]
+    ref = reference_curves.mean(axis=0)[:-1]
+    body, ref = body - body.mean(), ref - ref.mean()
+    n = len(body)
+    shifts = np.arange(-n // 2, n - n // 2)
+    scores = [float(np.dot(body, np.roll(ref, s))) for s in shifts]
+    return float(shifts[int(np.argmax(scores))] * 100.0 / n)
+
+
 __all__ = [
     "CYCLE_SAMPLES",
     "FOOT_BODIES",
@@ -505,6 +524,7 @@ __all__ = [
     "foot_contacts",
     "heading_directions",
     "knee_flexion",
+    "phase_lag_percent",
     "remove_short_runs",
     "resample_cycle",
     "standing_pelvis_height",

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from shapeverse_warp.analysis._common import AnalysisError
-from shapeverse_warp.analysis.gait import GaitResult, analyze_gait
+from shapeverse_warp.analysis.gait import GaitResult, analyze_gait, phase_lag_percent
 from shapeverse_warp.analysis.metrics import tracking_metrics
 from shapeverse_warp.analysis.plots import plot_gait_cycle, plot_vs_bmi
 from shapeverse_warp.io.atomic import atomic_write_text
@@ -304,6 +304,10 @@ def analyze_run(
         ref_meta = _default_meta("reference", reference_rollout, 0)
         ref_meta.update(metadata.get("reference", {}))
         ref_gait = analyze_gait(reference_rollout, 0, skip_seconds=skip_seconds, **gait_options)
+        # Phase lag of each body's knee curve behind the reference's (the reference's own is 0).
+        for gait in [a.gait for a in analyses] + [ref_gait]:
+            lag = phase_lag_percent(gait.knee_curves, ref_gait.knee_curves)
+            gait.summary["knee_phase_lag"] = {"mean": lag, "sd": float("nan"), "n": int(np.isfinite(lag))}
     return analyses, ref_gait, ref_meta
 
 
@@ -408,6 +412,7 @@ _GAIT_COLUMNS = (
     ("knee loading peak [°]", "knee_loading_peak_deg", 1, 1.0),
     ("knee swing peak [°]", "knee_swing_peak_deg", 1, 1.0),
     ("root excursion [% pelvis h]", "root_excursion", 2, 100.0),
+    ("knee phase lag [% cycle]", "knee_phase_lag", 0, 1.0),
 )
 
 

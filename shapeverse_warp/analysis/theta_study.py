@@ -6,8 +6,10 @@ alike; meaningful for a θ-conditioned policy, which observes θ) and hands the 
 * ``theta_sweep.json`` — a list of rows, one per (body, θ): ``body``, ``theta``, ``success`` (fraction of
   start phases without termination), ``mpjpe_mm``, ``cost_of_transport``, ``mean_power_w``,
   ``knee_loading_peak_deg``, ``knee_swing_peak_deg``, ``step_width_cm``, ``stance_percent``,
-  ``root_excursion_percent`` (gait values from the rollout at clip time 0; null without a complete cycle);
-* ``theta_sweep.png`` — those metrics against θ, one line per body;
+  ``root_excursion_percent``, ``knee_phase_lag_percent`` (gait values from the rollout at clip time 0;
+  null without a complete cycle);
+* ``theta_sweep.png`` — those metrics against θ, one line per body; ``gait_cycle_theta_<θ>.png`` — Figure 2
+  (pelvis displacement, knee flexion over a cycle) at the lowest and highest θ of the sweep;
 * a report section stating, for every literature direction (highest-BMI body against the base body at
   the same θ), at which θ it holds, with the numbers — or that no θ makes it hold.
 """
@@ -36,6 +38,7 @@ METRICS = (
     ("step_width_cm", "step width [cm]", "gait", "step_width", 100.0),
     ("stance_percent", "stance [% cycle]", "gait", "stance_fraction", 100.0),
     ("root_excursion_percent", "root excursion [% pelvis h]", "gait", "root_excursion", 100.0),
+    ("knee_phase_lag_percent", "knee phase lag [% cycle]", "gait", "knee_phase_lag", 1.0),
 )
 
 
@@ -76,8 +79,9 @@ def literature_by_theta(comparisons: dict[float, list[dict]]) -> list[dict]:
     return out
 
 
-def markdown_section(rows: list[dict], literature: list[dict], observes_theta: bool) -> str:
-    """The report section of the θ study."""
+def markdown_section(rows: list[dict], literature: list[dict], observes_theta: bool,
+                     figures: dict[float, str] | None = None) -> str:
+    """The report section of the θ study (``figures``: θ -> file name of a Figure-2 plot at that θ)."""
     thetas = sorted({r["theta"] for r in rows})
     lines = ["## θ study", ""]
     if not observes_theta:
@@ -85,10 +89,12 @@ def markdown_section(rows: list[dict], literature: list[dict], observes_theta: b
                   "θ-conditioned policy (e.g. `checkpoint=pretrained:walk_theta`).", ""]
     lines += [f"Every body rolled out at θ = {', '.join(f'{t:g}' for t in thetas)} (θ set for all bodies alike); "
               f"metrics per row in `{SWEEP_FILE}`, curves in `{SWEEP_FIGURE}`.", "",
-              f"![metrics against θ]({SWEEP_FIGURE})", "",
-              "| body | θ | success | MPJPE [mm] | CoT | power [W] | knee loading [°] | knee swing [°] "
-              "| step width [cm] | stance [%] | root exc. [%] |",
-              "|" + "---|" * 11]
+              f"![metrics against θ]({SWEEP_FIGURE})", ""]
+    for theta, name in sorted((figures or {}).items()):
+        lines += [f"![Figure 2 at θ = {theta:g}: pelvis displacement and knee flexion over a gait cycle]({name})", ""]
+    lines += ["| body | θ | success | MPJPE [mm] | CoT | power [W] | knee loading [°] | knee swing [°] "
+              "| step width [cm] | stance [%] | root exc. [%] | knee lag [%] |",
+              "|" + "---|" * 12]
 
     def cell(value, digits):
         return "–" if value is None else f"{value:.{digits}f}"
@@ -99,7 +105,7 @@ def markdown_section(rows: list[dict], literature: list[dict], observes_theta: b
             f"{cell(r['cost_of_transport'], 3)} | {cell(r['mean_power_w'], 1)} | "
             f"{cell(r['knee_loading_peak_deg'], 1)} | {cell(r['knee_swing_peak_deg'], 1)} | "
             f"{cell(r['step_width_cm'], 1)} | {cell(r['stance_percent'], 1)} | "
-            f"{cell(r['root_excursion_percent'], 2)} |")
+            f"{cell(r['root_excursion_percent'], 2)} | {cell(r['knee_phase_lag_percent'], 0)} |")
     lines += ["", "Literature directions at each θ (highest-BMI body against the base body, both at that θ):", ""]
     for item in literature:
         where = (f"holds at θ = {', '.join(f'{t:g}' for t in item['holds_at'])}" if item["holds_at"]
@@ -116,7 +122,7 @@ def plot_sweep(path: Path, rows: list[dict]) -> Path:
     from shapeverse_warp.analysis.plots import _save, plt
 
     bodies = list(dict.fromkeys(r["body"] for r in rows))
-    fig, axes = plt.subplots(3, 3, figsize=(13, 10), constrained_layout=True)
+    fig, axes = plt.subplots(2, 5, figsize=(20, 8), constrained_layout=True)
     for ax, (key, label, *_rest) in zip(axes.ravel(), METRICS):
         for body in bodies:
             pts = [(r["theta"], r[key]) for r in rows if r["body"] == body and r[key] is not None]
@@ -134,14 +140,14 @@ def plot_sweep(path: Path, rows: list[dict]) -> Path:
 
 
 def write_theta_study(out_dir: Path, rows: list[dict], comparisons: dict[float, list[dict]],
-                      observes_theta: bool) -> tuple[list[Path], str]:
+                      observes_theta: bool, figures: dict[float, str] | None = None) -> tuple[list[Path], str]:
     """Writes ``theta_sweep.json`` and ``theta_sweep.png``; returns their paths and the report section."""
     out_dir = Path(out_dir)
     literature = literature_by_theta(comparisons)
     clean = json.loads(json.dumps(rows, allow_nan=True).replace("NaN", "null"))
     json_path = atomic_write_text(out_dir / SWEEP_FILE, json.dumps(clean, indent=2, allow_nan=False) + "\n")
     png_path = plot_sweep(out_dir / SWEEP_FIGURE, rows)
-    return [json_path, png_path], markdown_section(rows, literature, observes_theta)
+    return [json_path, png_path], markdown_section(rows, literature, observes_theta, figures)
 
 
 __all__ = ["write_theta_study", "sweep_rows", "literature_by_theta", "markdown_section", "np"]
