@@ -19,8 +19,10 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from shapeverse_warp.body import skeleton
+from shapeverse_warp.body.select import random_specs
 from shapeverse_warp.config import resolve_device
 from shapeverse_warp.errors import CheckpointError
+from shapeverse_warp.io.atomic import atomic_write_text
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.maths import quat_rotate
 
@@ -60,7 +62,6 @@ def rollout_policy(env, policy, frame_count: int) -> Rollout:
     """Roll ``policy`` (obs -> actions) out in ``env`` for ``frame_count`` frames, recording everything the
     exporters and the analysis use. Frames after a body's first termination keep the auto-reset state
     but are flagged by ``done``."""
-    sim = env.sim
     obs = env.reset()
     record = {k: [] for k in ("pos", "quat", "ref_pos", "ref_quat", "local_q", "torque", "ang_vel", "done")}
     terms = []
@@ -78,7 +79,7 @@ def rollout_policy(env, policy, frame_count: int) -> Rollout:
         record["ref_quat"].append(env.final_ref_body_quat.numpy().copy())
         record["local_q"].append(env.final_local_q.numpy().copy())
         record["ang_vel"].append(env.final_local_ang_vel.numpy().copy())
-        record["torque"].append(sim.torque.numpy().copy())
+        record["torque"].append(env.control.torque.numpy().copy())
         record["done"].append(terminated.copy())
         terms.append(env.terms_t.cpu().numpy().copy())
     from shapeverse_warp.env.imitation_env import REWARD_TERMS
@@ -181,6 +182,14 @@ def phase_table(rollout: Rollout, body_count: int, phases: np.ndarray, clip_dura
     return table
 
 
+def _base_reference(env, cfg: DictConfig) -> Rollout:
+    """The base body's retargeted clip (the first body when none is called "base"), long enough for the
+    report's reference gait cycles."""
+    names = list(env.bodies.names)
+    return reference_rollout(env, names.index("base") if "base" in names else 0,
+                             max(cfg.export.seconds, 4.0 * env.reference.duration))
+
+
 def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictConfig, report) -> dict:
     """Every body at each θ of ``sweep``: ``theta_sweep.json``/``.png`` and a section appended to the
     report (when there is one)."""
@@ -188,9 +197,7 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
     from shapeverse_warp.analysis.report import analyze_run, literature_comparison
     from shapeverse_warp.analysis.theta_study import sweep_rows, write_theta_study
 
-    names = list(env.bodies.names)
-    reference = reference_rollout(env, names.index("base") if "base" in names else 0,
-                                  max(cfg.export.seconds, 4.0 * env.reference.duration))
+    reference = _base_reference(env, cfg)
     rows, comparisons, figures = [], {}, {}
     for theta in sweep:
         rollout, table = evaluate_at(float(theta))
@@ -208,8 +215,6 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
     paths, section = write_theta_study(out_dir, rows, comparisons, observes_theta=bool(env.cfg.observe_theta),
                                        figures=figures)
     if report is not None:
-        from shapeverse_warp.io.atomic import atomic_write_text
-
         atomic_write_text(Path(report), Path(report).read_text() + "\n" + section)
     return {"theta_sweep": str(paths[0]), "theta_sweep_plot": str(paths[1])}
 
@@ -224,8 +229,6 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     device = resolve_device(cfg.train.device)
     checkpoint = resolve_checkpoint(checkpoint)
     policy, _, meta = load_policy(checkpoint, device="cuda:0" if device.startswith("cuda") else "cpu")
-    from shapeverse_warp.body.select import random_specs
-
     specs = _unique_specs(list(OmegaConf.to_container(cfg.body.bodies, resolve=True))
                           + random_specs(int(cfg.export.random_bodies), float(cfg.body.random_beta_max),
                                          int(cfg.export.random_seed)))
@@ -264,9 +267,7 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     if cfg.export.report:
         from shapeverse_warp.analysis.report import write_report
 
-        names = list(env.bodies.names)
-        base = names.index("base") if "base" in names else 0
-        reference = reference_rollout(env, base, max(cfg.export.seconds, 4.0 * env.reference.duration))
+        reference = _base_reference(env, cfg)
         metadata = {name: {"success_rate": row["success_rate"], "start_phases": len(phases)}
                     for name, row in table.items()}
         outputs["report"] = str(write_report(out_dir, rollout, reference_rollout=reference, metadata=metadata,
@@ -276,11 +277,7 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
         outputs.update(_theta_study(env, evaluate_at, sweep, out_dir, cfg, outputs.get("report")))
     summary = {"checkpoint": str(checkpoint), "seconds": float(frames * env.frame_dt), "device": device,
                "start_phases": [float(p) for p in phases], "walks_at": WALKS_AT, "bodies": table}
-    from shapeverse_warp.io.atomic import atomic_output
-
-    with atomic_output(out_dir / SUMMARY_FILE) as tmp:
-        tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    outputs["summary"] = str(out_dir / SUMMARY_FILE)
+    outputs["summary"] = str(atomic_write_text(out_dir / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n"))
     log.info("evaluation of %s over %d start phases: %s", checkpoint, len(phases),
              ", ".join(f"{name} success {row['success_rate']:.2f}" for name, row in table.items()))
     return {**summary, "bodies": list(table), "table": table, "outputs": outputs}
