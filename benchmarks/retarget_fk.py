@@ -54,7 +54,7 @@ def bench(device: str, env_count: int, repeats: int, motion: str) -> dict:
         pos = state.body_pos.numpy()
         assert np.all(np.isfinite(pos)) and np.all(np.isfinite(state.body_lin_vel.numpy()))
         assert pos[:, 0, 2].min() > 0.5, "pelvis below 0.5 m"
-        assert np.all(np.isfinite(state.com.numpy()))
+        assert np.all(np.isfinite(state.body_quat.numpy()))
         result = {
             "benchmark": "retarget_fk",
             "device": wp.get_device(device).name if wp.get_device(device).is_cuda else platform.processor() or "cpu",

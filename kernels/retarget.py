@@ -141,12 +141,9 @@ def evaluate_reference_kernel(
     # Model:
     parents: wp.array(dtype=int),
     joint_offset: wp.array2d(dtype=wp.vec3),
-    mass: wp.array2d(dtype=float),
-    com: wp.array2d(dtype=wp.vec3),
     leg_scale: wp.array(dtype=float),
     root_height_offset: wp.array(dtype=float),
     table_index: wp.array(dtype=int),
-    end_effectors: wp.array(dtype=int),
     clip_joint_rot: wp.array3d(dtype=wp.quat),
     clip_root_pos: wp.array2d(dtype=wp.vec3),
     clip_fps: float,
@@ -154,6 +151,7 @@ def evaluate_reference_kernel(
     cycle_yaw: float,
     # State in:
     times: wp.array(dtype=float),
+    env_mask: wp.array(dtype=int),
     # Out:
     body_pos_out: wp.array2d(dtype=wp.vec3),
     body_quat_out: wp.array2d(dtype=wp.quat),
@@ -161,13 +159,15 @@ def evaluate_reference_kernel(
     body_ang_vel_out: wp.array2d(dtype=wp.vec3),
     joint_q_out: wp.array2d(dtype=wp.quat),
     joint_ang_vel_out: wp.array2d(dtype=wp.vec3),
-    com_out: wp.array(dtype=wp.vec3),
-    end_effector_pos_out: wp.array2d(dtype=wp.vec3),
 ):
     """One thread per env: the reference state at ``times[env]`` for body ``i = env % body_total``, from
     clip table ``table_index[i]`` (tables (T, F, ·): one shared clip, or one per body after the ground-contact
-    cleanup; root at ``leg_scale[i] * table root + root_height_offset[i]`` up)."""
+    cleanup; root at ``leg_scale[i] * table root + root_height_offset[i]`` up). With a non-empty
+    ``env_mask`` only envs whose entry is nonzero are written; the others keep their previous values."""
     e = wp.tid()
+    if env_mask.shape[0] > 0:
+        if env_mask[e] == 0:
+            return
     i = e % joint_offset.shape[0]
     table = table_index[i]
     frame_count = clip_joint_rot.shape[1]
@@ -191,8 +191,6 @@ def evaluate_reference_kernel(
     root = sample_root_pos(clip_root_pos, table, s, cycle_yaw) * scale + wp.vec3(0.0, 0.0, root_height_offset[i])
     root_vel = (sample_root_pos(clip_root_pos, table, s_hi, cycle_yaw)
                 - sample_root_pos(clip_root_pos, table, s_lo, cycle_yaw)) * (scale * inv_dt)
-    com_sum = wp.vec3(0.0, 0.0, 0.0)
-    mass_sum = wp.float32(0.0)
     for b in range(body_count):
         q = sample_joint_rot(clip_joint_rot, table, s, b, cycle_yaw)
         rel = wp.vec3(0.0, 0.0, 0.0)
@@ -220,9 +218,3 @@ def evaluate_reference_kernel(
         body_ang_vel_out[e, b] = ang
         joint_q_out[e, b] = q
         joint_ang_vel_out[e, b] = rel
-        m = mass[i, b]
-        com_sum += (pos + km.quat_rotate(quat, com[i, b])) * m
-        mass_sum += m
-    com_out[e] = com_sum / mass_sum
-    for j in range(end_effectors.shape[0]):
-        end_effector_pos_out[e, j] = body_pos_out[e, end_effectors[j]]

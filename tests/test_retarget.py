@@ -12,7 +12,7 @@ from shapeverse_warp.body import select, skeleton
 from shapeverse_warp.kernels.reference import math as rm
 from shapeverse_warp.kernels.reference import retarget as rr
 from shapeverse_warp.motion import MotionClip, load_motion
-from shapeverse_warp.motion.retarget import END_EFFECTOR_INDICES, ReferenceMotion, ReferenceState, leg_length
+from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState, leg_length
 
 GOLDEN = Path(__file__).parent / "data" / "test_retarget_golden.json"
 PRESETS = ["small_1", "base", "large_2"]
@@ -69,9 +69,25 @@ def test_kernel_matches_twin(device, rng, bodies, loop, yaw, contact):
     else:
         tables, scale, lift = (ref.clip.joint_rot, ref.clip.root_pos), ref.leg_scale, offsets
     want = rr.evaluate_reference(*tables, clip.fps, clip.loop, ref.cycle_yaw, skeleton.BODY_PARENTS,
-                                 b.joint_offset, b.mass, b.com, scale, lift, END_EFFECTOR_INDICES, times,
-                                 table_index=ref.table_index)
-    for key in ("body_pos", "body_lin_vel", "body_ang_vel", "joint_ang_vel", "com", "end_effector_pos"):
+                                 b.joint_offset, scale, lift, times, table_index=ref.table_index)
+    _assert_state_close(got, want)
+    # With an env mask only the masked envs are evaluated; the others keep their previous values.
+    mask = np.array([1, 0, 0, 1, 0, 1, 0], dtype=np.int32)
+    new_times = (times + 0.37).astype(np.float32)
+    ref.evaluate(wp.array(new_times, dtype=float), state, wp.array(mask, dtype=int))
+    got_masked = state.numpy()
+    previous = {key: got[key].astype(np.float64) for key in want}
+    want_masked = rr.evaluate_reference(*tables, clip.fps, clip.loop, ref.cycle_yaw, skeleton.BODY_PARENTS,
+                                        b.joint_offset, scale, lift, new_times, table_index=ref.table_index,
+                                        env_mask=mask, out=previous)
+    _assert_state_close(got_masked, want_masked)
+    for key in want:
+        np.testing.assert_array_equal(got_masked[key][mask == 0], got[key][mask == 0], err_msg=key)
+
+
+def _assert_state_close(got, want):
+    assert set(got) == set(want)
+    for key in ("body_pos", "body_lin_vel", "body_ang_vel", "joint_ang_vel"):
         assert np.all(np.isfinite(got[key])), key
         np.testing.assert_allclose(got[key], want[key], atol=2e-3 if "vel" in key else 1e-4, err_msg=key)
     for key in ("body_quat", "joint_q"):
@@ -127,6 +143,10 @@ def test_velocities_match_position_differences(bodies, walk):
     np.testing.assert_allclose(out["body_lin_vel"][0], fd, atol=0.05)
     dq = rm.quat_mul(out["body_quat"][2], rm.quat_conj(out["body_quat"][1]))
     np.testing.assert_allclose(out["body_ang_vel"][0], rm.quat_to_rotvec(dq) / (2 * h), atol=0.1)
+    # The host helper's whole-body COM: mass-weighted capsule centres in the world.
+    centers = out["body_pos"] + rm.quat_rotate(out["body_quat"], bodies.com[1])
+    want = (bodies.mass[1][:, None] * centers).sum(axis=1) / bodies.mass[1].sum()
+    np.testing.assert_allclose(out["com"], want, atol=1e-6)
 
 
 def _newton_positions(joint_offset, root_pos, joint_rot):

@@ -161,23 +161,24 @@ def root_height_offsets(clip_joint_rot, clip_root_pos, parents, joint_offset, ca
     return out
 
 
-def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, parents, joint_offset, mass, com,
-                       leg_scale, root_height_offset, end_effectors, times, table_index=None):
+def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, parents, joint_offset, leg_scale,
+                       root_height_offset, times, table_index=None, env_mask=None, out=None):
     """Twin of ``evaluate_reference_kernel``: reference state of every env at its clip time.
 
     Args:
         clip_joint_rot: (F, B, 4), or (T, F, B, 4) clip tables; clip_root_pos: (F, 3) or (T, F, 3) [m];
         fps [Hz]; loop: bool; cycle_yaw: heading change per cycle [rad].
-        table_index: (Nb,) table of each body (default: table 0).
-        parents: (B,); joint_offset: (Nb, B, 3) [m]; mass: (Nb, B) [kg]; com: (Nb, B, 3) body-frame COM [m].
+        parents: (B,); joint_offset: (Nb, B, 3) [m].
         leg_scale: (Nb,) root translation scale; root_height_offset: (Nb,) [m].
-        end_effectors: body indices, (E,).
         times: clip time per env [s], (N,). Env ``e`` uses body ``e % Nb``.
+        table_index: (Nb,) table of each body (default: table 0).
+        env_mask: (N,) ints; when given, only envs with a nonzero entry are written, the others keep the
+            values of ``out``.
+        out: previous state (a dict as returned), updated in place; default zeros.
 
     Returns:
         dict of body_pos (N, B, 3), body_quat (N, B, 4), body_lin_vel (N, B, 3) [m/s],
-        body_ang_vel (N, B, 3) [rad/s], joint_q (N, B, 4), joint_ang_vel (N, B, 3) [rad/s],
-        com (N, 3) [m], end_effector_pos (N, E, 3) [m].
+        body_ang_vel (N, B, 3) [rad/s], joint_q (N, B, 4), joint_ang_vel (N, B, 3) [rad/s].
     """
     times = np.asarray(times, dtype=np.float64)
     tables_rot = np.asarray(clip_joint_rot, dtype=np.float64)
@@ -190,17 +191,18 @@ def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, pare
     table_index = np.zeros(body_total, dtype=int) if table_index is None else np.asarray(table_index)
     duration = (tables_rot.shape[1] - 1) / fps
     half = 0.5 / fps
-    out = {
-        "body_pos": np.zeros((env_count, body_count, 3)),
-        "body_quat": np.zeros((env_count, body_count, 4)),
-        "body_lin_vel": np.zeros((env_count, body_count, 3)),
-        "body_ang_vel": np.zeros((env_count, body_count, 3)),
-        "joint_q": np.zeros((env_count, body_count, 4)),
-        "joint_ang_vel": np.zeros((env_count, body_count, 3)),
-        "com": np.zeros((env_count, 3)),
-        "end_effector_pos": np.zeros((env_count, len(end_effectors), 3)),
-    }
+    if out is None:
+        out = {
+            "body_pos": np.zeros((env_count, body_count, 3)),
+            "body_quat": np.zeros((env_count, body_count, 4)),
+            "body_lin_vel": np.zeros((env_count, body_count, 3)),
+            "body_ang_vel": np.zeros((env_count, body_count, 3)),
+            "joint_q": np.zeros((env_count, body_count, 4)),
+            "joint_ang_vel": np.zeros((env_count, body_count, 3)),
+        }
     for e, t in enumerate(times):
+        if env_mask is not None and not env_mask[e]:
+            continue
         i = e % body_total
         clip_joint_rot, clip_root_pos = tables_rot[table_index[i]], tables_root[table_index[i]]
         t_lo, t_hi = t - half, t + half
@@ -228,13 +230,10 @@ def evaluate_reference(clip_joint_rot, clip_root_pos, fps, loop, cycle_yaw, pare
                 arm = rm.quat_rotate(quat[p], joint_offset[i, b])
                 ang[b] = ang[p] + rm.quat_rotate(quat[p], rel[b])
                 lin[b] = lin[p] + np.cross(ang[p], arm)
-        centers = pos + rm.quat_rotate(quat, com[i])
         out["body_pos"][e] = pos
         out["body_quat"][e] = quat
         out["body_lin_vel"][e] = lin
         out["body_ang_vel"][e] = ang
         out["joint_q"][e] = rot
         out["joint_ang_vel"][e] = rel
-        out["com"][e] = (mass[i][:, None] * centers).sum(axis=0) / mass[i].sum()
-        out["end_effector_pos"][e] = pos[np.asarray(end_effectors)]
     return out

@@ -253,7 +253,7 @@ class ImitationEnv:
         wp.launch(ki.reset_theta_kernel, dim=self.num_envs,
                   inputs=[int(self.cfg.seed), self._theta_probability, self._shape_theta, mask, self.step_counter],
                   outputs=[self._theta], device=self.wp_device)
-        self.reference.evaluate(self.ref_time, self.ref_now)
+        self.reference.evaluate(self.ref_time, self.ref_now, mask)  # only the reset envs
         wp.launch(ki.root_from_reference_kernel, dim=self.num_envs,
                   inputs=[self.ref_now.body_pos, self.ref_now.body_lin_vel],
                   outputs=[self._root_pos, self._root_vel], device=self.wp_device)

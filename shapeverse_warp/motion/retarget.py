@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from shapeverse_warp import maths
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.kernels import retarget as kr
@@ -31,9 +32,6 @@ from shapeverse_warp.motion.clip import MotionClip
 GROUND_CONTACT_MODES = ("auto", "on", "off")
 AUTO_OFF_EMBEDDED = ("walk",)
 """Embedded clips that ``ground_contact: auto`` leaves as they are (the shipped policy tracks the walk)."""
-
-END_EFFECTOR_INDICES = np.array([skeleton.body_index(n) for n in skeleton.END_EFFECTORS], dtype=np.int32)
-
 
 def leg_length(joint_offset: np.ndarray) -> np.ndarray:
     """Thigh + shank length [m] per body (mean of both sides), from joint offsets (N, B, 3) -> (N,)."""
@@ -57,8 +55,9 @@ class ReferenceState:
             the root's world rotation.
         joint_ang_vel: local joint angular velocity in the parent frame [rad/s], shape (N, B), vec3; body 0
             holds the root's world angular velocity.
-        com: whole-body centre of mass [m], shape (N,), vec3.
-        end_effector_pos: positions of ``skeleton.END_EFFECTORS`` (wrists, ankles) [m], shape (N, 4), vec3.
+
+    The whole-body COM and the end-effector positions are not part of it: the reward computes both from
+    ``body_pos`` / ``body_quat`` (the host helpers add ``com``).
     """
 
     body_pos: wp.array
@@ -67,8 +66,6 @@ class ReferenceState:
     body_ang_vel: wp.array
     joint_q: wp.array
     joint_ang_vel: wp.array
-    com: wp.array
-    end_effector_pos: wp.array
 
     @classmethod
     def allocate(cls, env_count: int, device=None) -> ReferenceState:
@@ -81,8 +78,6 @@ class ReferenceState:
             body_ang_vel=wp.empty(shape, dtype=wp.vec3, device=device),
             joint_q=wp.empty(shape, dtype=wp.quat, device=device),
             joint_ang_vel=wp.empty(shape, dtype=wp.vec3, device=device),
-            com=wp.empty(env_count, dtype=wp.vec3, device=device),
-            end_effector_pos=wp.empty((env_count, len(END_EFFECTOR_INDICES)), dtype=wp.vec3, device=device),
         )
 
     @property
@@ -127,10 +122,7 @@ class ReferenceMotion:
         f32 = np.float32
         self._parents = wp.array(skeleton.BODY_PARENTS, dtype=int, device=d)
         self._joint_offset = wp.array(bodies.joint_offset.astype(f32), dtype=wp.vec3, device=d)
-        self._mass = wp.array(bodies.mass.astype(f32), dtype=float, device=d)
-        self._com = wp.array(bodies.com.astype(f32), dtype=wp.vec3, device=d)
         self._leg_scale = wp.array(self.leg_scale, dtype=float, device=d)
-        self._end_effectors = wp.array(END_EFFECTOR_INDICES, dtype=int, device=d)
         self._clip_joint_rot = wp.array(self.clip.joint_rot[None].astype(f32), dtype=wp.quat, device=d)
         self._clip_root_pos = wp.array(self.clip.root_pos[None].astype(f32), dtype=wp.vec3, device=d)
         self._root_height_offset = wp.zeros(bodies.count, dtype=float, device=d)
@@ -214,13 +206,16 @@ class ReferenceMotion:
             device=d,
         )
 
-    def evaluate(self, times: wp.array, out: ReferenceState) -> None:
+    def evaluate(self, times: wp.array, out: ReferenceState, env_mask: wp.array | None = None) -> None:
         """Reference state of every env at its clip time.
 
         Args:
             times: clip time per env [s], ``wp.array(dtype=float)`` of shape (env_count,) on this device.
                 Looping clips wrap (root drift accumulates); others clamp to [0, duration].
             out: preallocated state with ``env_count`` rows, written in place.
+            env_mask: optional ``wp.array(dtype=int)`` (env_count,): only envs with a nonzero entry are
+                evaluated, the others keep their rows of ``out`` (the env's post-reset refresh passes its
+                reset mask). None: every env.
         """
         wp.launch(
             kr.evaluate_reference_kernel,
@@ -228,18 +223,16 @@ class ReferenceMotion:
             inputs=[
                 self._parents,
                 self._joint_offset,
-                self._mass,
-                self._com,
                 self._root_scale,
                 self._root_lift,
                 self._table_index,
-                self._end_effectors,
                 self._clip_joint_rot,
                 self._clip_root_pos,
                 float(self.clip.fps),
                 int(self.clip.loop),
                 self.cycle_yaw,
                 times,
+                env_mask,
             ],
             outputs=[
                 out.body_pos,
@@ -248,15 +241,15 @@ class ReferenceMotion:
                 out.body_ang_vel,
                 out.joint_q,
                 out.joint_ang_vel,
-                out.com,
-                out.end_effector_pos,
             ],
             device=self.device,
         )
 
     # --- host helpers --------------------------------------------------------------------------------
     def evaluate_times(self, times, body: int = 0) -> dict[str, np.ndarray]:
-        """Reference state of one body at host ``times`` [s] (S,): dict of NumPy arrays with a leading S axis.
+        """Reference state of one body at host ``times`` [s] (S,): dict of NumPy arrays with a leading S axis,
+        the :class:`ReferenceState` fields plus ``com`` (S, 3), the whole-body centre of mass [m]
+        (``Σ m_b (p_b + R_b com_b) / Σ m_b``).
 
         For analysis and the CLI (allocates and synchronises).
         """
@@ -268,14 +261,16 @@ class ReferenceMotion:
         # A single-body view: env e uses body e % 1 = 0, so select that body's arrays.
         sel = slice(body, body + 1)
         sub._joint_offset = self._joint_offset[sel]
-        sub._mass = self._mass[sel]
-        sub._com = self._com[sel]
         sub._root_scale = self._root_scale[sel]
         sub._root_lift = self._root_lift[sel]
         sub._table_index = self._table_index[sel]
         state = ReferenceState.allocate(len(times), self.device)
         sub.evaluate(wp.array(times, dtype=float, device=self.device), state)
-        return state.numpy()
+        out = state.numpy()
+        mass = self.bodies.mass[body]
+        centers = out["body_pos"] + maths.quat_rotate(out["body_quat"], self.bodies.com[body])
+        out["com"] = (mass[:, None] * centers).sum(axis=-2) / mass.sum()
+        return out
 
     def evaluate_clip(self, body: int = 0, fps: float | None = None, cycles: int = 1) -> dict[str, np.ndarray]:
         """Reference state of one body over ``cycles`` clip cycles sampled at ``fps`` (default the clip's).
