@@ -25,6 +25,11 @@ def _resume_target(cfg: DictConfig, run_dir: Path) -> Path | None:
         return None
     if resume in (True, "true", "True"):
         return run_dir / "checkpoints"
+    from shapeverse_warp.rl import pretrained
+
+    if pretrained.is_pretrained(str(resume)):
+        raise ConfigError(f"train.resume: {resume} is a shipped policy without optimizer or env state; "
+                          f"start a new run from it with train.init={resume}")
     path = Path(str(resume))
     if not path.exists():
         raise ConfigError(f"train.resume: {path} does not exist")

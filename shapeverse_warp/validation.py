@@ -120,6 +120,23 @@ def _resume(name, value):
         return
     if not isinstance(value, str) or not value.strip():
         _fail(name, value, "must be false, true or a checkpoint path")
+    if value == "pretrained" or value.startswith("pretrained:"):
+        _fail(name, value, f"is a shipped policy without optimizer or env state; start from it with train.init={value}")
+
+
+def _init(name, value):
+    if not isinstance(value, str) or not value.strip():
+        _fail(name, value, "must be auto, scratch, pretrained, pretrained:<name> or a checkpoint path")
+    if value in ("auto", "scratch"):
+        return
+    from shapeverse_warp.rl import pretrained
+
+    if pretrained.is_pretrained(value):
+        if (value.partition(":")[2] or pretrained.index()["default"]) not in pretrained.names():
+            _fail(name, value, "is not a shipped policy; choose one of "
+                  + ", ".join("pretrained:" + n for n in pretrained.names()))
+    elif not Path(value).expanduser().exists():
+        _fail(name, value, "is not auto, scratch, pretrained, pretrained:<name> or an existing checkpoint path")
 
 
 def _gains(name, value):
@@ -263,7 +280,7 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
     "train": {
         "max_iterations": integer(1, 10**9), "seed": integer(0, SEED_MAX), "device": _device,
         "num_envs": integer(1, ENV_MAX), "resume": _resume, "save_interval": integer(1), "distributed": boolean,
-        "progress_bar": boolean, "evaluate_at_end": boolean, "overwrite": boolean, "init": text,
+        "progress_bar": boolean, "evaluate_at_end": boolean, "overwrite": boolean, "init": _init,
         "finetune": _finetune, "keep_checkpoints": integer(0),
     },
     "export": {

@@ -777,6 +777,16 @@ def config_keep_checkpoints_negative(tmp):
 
 
 @case
+def config_resume_from_a_shipped_policy(tmp):
+    return config(tmp, ["train.resume=pretrained"], "train.resume", "train.init=pretrained")
+
+
+@case
+def config_init_unknown_shipped_policy(tmp):
+    return config(tmp, ["train.init=pretrained:nope"], "pretrained:nope", "pretrained:walk_population")
+
+
+@case
 def config_overwrite_with_resume(tmp):
     return config(tmp, ["train.overwrite=true", "train.resume=true"], "train.overwrite", "choose one")
 
