@@ -10,7 +10,8 @@ one clip frame for the root and the local joint rotations (quaternion log), prop
 ``ω_b = ω_p + R_p ω_rel,b`` and ``v_b = v_p + ω_p × (R_p offset_b)``.
 
 The time model (frame interpolation, looping with the cycle map) is documented in
-:mod:`shapeverse_warp.kernels.reference.retarget`, the NumPy twin. Quaternions x, y, z, w.
+:mod:`shapeverse_warp.motion.sampling`, its host version; the tests compare the kernel with its NumPy twin.
+Quaternions x, y, z, w.
 """
 
 import warp as wp

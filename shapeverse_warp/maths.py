@@ -1,9 +1,9 @@
 """Host rotation maths for the package (loaders, exporters, analysis, world building): quaternions x, y, z, w,
 NumPy, batched over leading axes, float64.
 
-Production code takes its host maths from here. ``kernels/reference/math.py`` is the NumPy twin of the Warp
-maths and serves the tests only (an oracle must not be part of what it tests); the two are kept apart on
-purpose, and the tests compare both with the kernels.
+Production code takes its host maths from here. ``math.py`` among the kernels' reference twins is the
+NumPy twin of the Warp maths and serves the tests only (an oracle must not be part of what it tests); the
+two are kept apart on purpose, and the tests compare both with the kernels.
 """
 
 import numpy as np

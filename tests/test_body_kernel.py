@@ -5,6 +5,7 @@ import pytest
 import trimesh
 import warp as wp
 
+from shapeverse_warp.body import fit
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.shape_space import PARAM_COUNT, SLICES, ShapeSpace
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, SKELETON
@@ -103,6 +104,8 @@ def test_capsule_inertia_matches_trimesh(device, radius, half_length):
     expected = mesh.moment_inertia  # about the centre of mass, world axes
     got = ref.capsule_inertia(np.array(mass), np.array(radius), np.array(half_length), axis)
     np.testing.assert_allclose(got, expected, rtol=3e-3, atol=1e-3 * np.abs(expected).max())
+    # The package's own host version (body/fit.py) agrees with the twin.
+    np.testing.assert_allclose(fit.capsule_inertia(mass, radius, half_length, axis), got, rtol=1e-12, atol=1e-15)
 
     @wp.kernel
     def inertia_kernel(m: float, r: float, h: float, a: wp.vec3, out: wp.array(dtype=wp.mat33)):

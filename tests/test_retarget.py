@@ -94,6 +94,21 @@ def _assert_state_close(got, want):
         np.testing.assert_allclose(_canon(got[key]), _canon(want[key]), atol=1e-4, err_msg=key)
 
 
+@pytest.mark.parametrize("loop,yaw", [(True, None), (True, 0.4), (False, None)])
+def test_host_sampling_matches_twin(rng, loop, yaw):
+    """The package's host time model (motion/sampling.py, used by MotionClip) against the twin."""
+    from shapeverse_warp.motion import sampling
+
+    clip = _random_clip(rng, loop=loop, yaw=yaw)
+    times = np.concatenate([rng.uniform(-1.5, 2.5, size=40), [0.0, clip.duration, -clip.duration]])
+    pos, rot = sampling.sample_clip(clip.joint_rot, clip.root_pos, clip.fps, loop, times, yaw)
+    want_pos, want_rot = rr.sample_clip(clip.joint_rot, clip.root_pos, clip.fps, loop, times, yaw)
+    np.testing.assert_allclose(pos, want_pos, atol=1e-12)
+    np.testing.assert_allclose(_canon(rot), _canon(want_rot), atol=1e-12)
+    assert sampling.cycle_parameters(clip.root_pos, clip.root_rot, yaw)[0] == pytest.approx(
+        rr.cycle_parameters(clip.root_pos, clip.root_rot, yaw)[0], abs=1e-12)
+
+
 def test_sampling_matches_scipy_slerp_and_cycle_drift(rng):
     """Between frames the local rotations follow scipy's Slerp; a later cycle adds the cycle displacement."""
     from scipy.spatial.transform import Rotation, Slerp

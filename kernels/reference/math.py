@@ -1,6 +1,6 @@
 """NumPy twins of :mod:`shapeverse_warp.kernels.math`; quaternions x, y, z, w; batched over leading axes.
 
-These are also the host-side rotation helpers of the package (loaders, conversion scripts, analysis).
+Test oracles only: the package's own host rotation helpers are :mod:`shapeverse_warp.maths`.
 """
 
 import numpy as np

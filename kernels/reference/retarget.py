@@ -1,7 +1,7 @@
 """NumPy twin of :mod:`shapeverse_warp.kernels.retarget`: clip sampling and per-body reference FK.
 
-These functions are also the host-side implementation used by :class:`shapeverse_warp.motion.MotionClip`
-(sampling) and by the analysis helpers. Quaternions are x, y, z, w. Shapes: ``F`` clip frames, ``B`` bodies,
+A test oracle only: production samples clips with :mod:`shapeverse_warp.motion.sampling`, written apart
+from this file. Quaternions are x, y, z, w. Shapes: ``F`` clip frames, ``B`` bodies,
 ``N`` environments.
 
 Clip time model (the kernel implements exactly the same):

@@ -242,6 +242,26 @@ def fit_capsules(
     )
 
 
+def capsule_inertia(mass, radius, half_length, axis) -> np.ndarray:
+    """Inertia [kg m²] of solid capsules of uniform density about their centre, in the frame of ``axis``.
+
+    A cylinder of length ``2 half_length`` plus a sphere of ``radius`` split at the ends; inputs (...) and
+    ``axis`` (..., 3) unit vectors; returns (..., 3, 3). About the axis: ``m_cyl r²/2 + 2/5 m_sph r²``;
+    across it: ``m_cyl (r²/4 + L²/12) + m_sph (2/5 r² + h² + 3/4 h r)`` (the hemispheres moved out by the
+    parallel-axis theorem).
+    """
+    mass, r, h = (np.asarray(x, dtype=np.float64) for x in (mass, radius, half_length))
+    axis = np.asarray(axis, dtype=np.float64)
+    volume_cylinder = np.pi * r * r * 2.0 * h
+    volume_sphere = 4.0 / 3.0 * np.pi * r ** 3
+    m_cyl = mass * volume_cylinder / (volume_cylinder + volume_sphere)
+    m_sph = mass - m_cyl
+    along = m_cyl * r * r / 2.0 + 0.4 * m_sph * r * r
+    across = m_cyl * (r * r / 4.0 + (2.0 * h) ** 2 / 12.0) + m_sph * (0.4 * r * r + h * h + 0.75 * h * r)
+    outer = np.einsum("...i,...j->...ij", axis, axis)
+    return across[..., None, None] * (np.eye(3) - outer) + along[..., None, None] * outer
+
+
 def batch_from_fits(fits: list[CapsuleFit], betas=None, gender="neutral", names=None):
     """A :class:`~shapeverse_warp.body.character.BodyBatch` from direct capsule fits (no shape space).
 
@@ -249,7 +269,6 @@ def batch_from_fits(fits: list[CapsuleFit], betas=None, gender="neutral", names=
     ``betas`` defaults to zeros of shape (N, 2); ``gender`` a str or one per fit.
     """
     from shapeverse_warp.body.character import BodyBatch
-    from shapeverse_warp.kernels.reference.body import capsule_inertia
 
     n = len(fits)
     stack = {k: np.stack([getattr(f, k) for f in fits]) for k in (

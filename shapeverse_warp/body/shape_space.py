@@ -84,10 +84,11 @@ def betas_of(gender: str, height_m, mass_kg) -> np.ndarray:
 
 
 def features(b0, b1) -> np.ndarray:
-    """Regression features of (β0, β1), shape (N, 6); same as kernels/body.py."""
-    from shapeverse_warp.kernels.reference.body import shape_features
-
-    return shape_features(np.asarray(b0, dtype=np.float64), np.asarray(b1, dtype=np.float64))
+    """Regression features [1, β0, β1, β0², β0·β1, β1²] of (β0, β1), shape (N, 6); the same as
+    kernels/body.py computes on the device."""
+    b0 = np.asarray(b0, dtype=np.float64)
+    b1 = np.asarray(b1, dtype=np.float64)
+    return np.stack([np.ones_like(b0), b0, b1, b0 * b0, b0 * b1, b1 * b1], axis=-1)
 
 
 def pca_weights() -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, JOINT_REVOLUTE
-from shapeverse_warp.kernels.reference import retarget as rr
+from shapeverse_warp.motion import sampling
 
 
 @dataclass
@@ -97,7 +97,7 @@ class MotionClip:
 
     def cycle_heading_change(self) -> float:
         """Heading change of the root over one cycle [rad], in (-π, π]."""
-        return rr.cycle_parameters(self.root_pos, self.root_rot, self.cycle_yaw)[0]
+        return sampling.cycle_parameters(self.root_pos, self.root_rot, self.cycle_yaw)[0]
 
     def mean_speed(self) -> float:
         """Mean ground speed over the clip [m/s] (cycle displacement / duration)."""
@@ -121,7 +121,7 @@ class MotionClip:
         Rotations are slerped and the root position lerped between frames; looping clips wrap around
         and accumulate the cycle's displacement and heading change; other clips clamp to [0, duration].
         """
-        return rr.sample_clip(self.joint_rot, self.root_pos, self.fps, self.loop, times, self.cycle_yaw)
+        return sampling.sample_clip(self.joint_rot, self.root_pos, self.fps, self.loop, times, self.cycle_yaw)
 
     def velocities(self, times=None) -> tuple[np.ndarray, np.ndarray]:
         """Finite-difference velocities at ``times`` (default: every frame).
@@ -199,7 +199,7 @@ class MotionClip:
         count = int(round(self.duration * fps)) + 1
         times = np.linspace(0.0, self.duration, count)
         # Sample inside one cycle only: the last time equals the duration, which must give the last frame.
-        pos, rot = rr.sample_clip(self.joint_rot, self.root_pos, self.fps, False, times)
+        pos, rot = sampling.sample_clip(self.joint_rot, self.root_pos, self.fps, False, times)
         return replace(self, fps=float(fps), joint_rot=rot, root_pos=pos)
 
     # --- storage -------------------------------------------------------------------------------------

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.kernels.reference import math as rm
 
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])

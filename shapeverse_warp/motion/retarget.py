@@ -301,6 +301,6 @@ def resolve_ground_contact(clip: MotionClip, mode=None) -> bool:
 
 
 def _cycle(clip: MotionClip):
-    from shapeverse_warp.kernels.reference import retarget as rr
+    from shapeverse_warp.motion.sampling import cycle_parameters
 
-    return rr.cycle_parameters(clip.root_pos, clip.root_rot, clip.cycle_yaw)
+    return cycle_parameters(clip.root_pos, clip.root_rot, clip.cycle_yaw)
