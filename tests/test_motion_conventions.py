@@ -405,8 +405,8 @@ def test_walk_in_every_convention(tmp_path, base, rig, axes, unit, factor, rest,
     pelvis = out["body_pos"][:, 0, 2]
     # The ground-contact cleanup (on for files) puts the lowest foot on the ground every frame, so the pelvis
     # follows the source's own dip: the synthetic walk's pelvis spans 0.957-1.020 of its standing height
-    # (bent knees); on our capsule feet, toes levelled at push-off, that is 0.93-1.01.
-    tolerance = 0.075
+    # (bent knees); on the base body it spans 0.965-1.037 (every rig here, DeepMimic's without toes too).
+    tolerance = 0.05
     assert np.all(np.abs(pelvis / standing - 1.0) < tolerance), (pelvis.min(), pelvis.max(), standing)
     low = _lowest_foot_point(base, out)
     assert abs(low.min()) < 0.01 and low.max() < 0.04, (low.min(), low.max())

@@ -6,7 +6,9 @@ turns the clip into one table per distinct body — root position per frame (wor
 rotations per frame — that the retargeting kernel then samples exactly like the shared clip (no per-step
 cost beyond reading a different table). Steps, for every body and frame (vectorised over both):
 
-1. **Pose as today:** root at ``leg_scale * clip.root_pos`` plus the constant lift, forward kinematics.
+1. **Pose as today:** root at ``leg_scale * clip.root_pos`` plus the constant lift, forward kinematics,
+   the knees first unbent by the body's rest bend (:func:`_unbend_knees`: the clip's knee angles are the
+   source's bone angles, the body's rest knee is already bent).
 2. **Contact per foot** (ankle + toe capsules), with hysteresis: *ground* when the foot's lowest point is
    within ``height_on`` of that foot's lowest over the clip (kept until it rises above ``height_off``);
    *pinned* when also its toe joint moves slower than ``speed_on`` on the ground plane (kept below
@@ -14,12 +16,16 @@ cost beyond reading a different table). Steps, for every body and frame (vectori
    stance (0.3-1.5 m/s of slide) is found and a sliding source is not forced onto a point it cannot reach.
    Runs shorter than ``min_frames`` are dropped. Looping clips are labelled over three unrolled cycles.
 3. **Root height per frame:** the pelvis moves by minus the height of the lowest *ground* foot (frames
-   without one interpolate between their neighbours), smoothed over ``smooth_s``.
+   without one interpolate between their neighbours), smoothed over ``smooth_s``; lowered further where
+   that foot cannot reach its target (step 5) within 98 % of the leg (or its own extension); the other
+   foot's out-of-reach targets are raised to what its leg reaches.
 4. **Toes flat on the ground:** while a foot is on the ground its toe hinge dorsiflexes as far as needed to
    keep the toe segment level (the foot rolls over the toe joint at push-off), within the toe's limits.
 5. **Foot targets:** the whole foot (its world orientation kept) is translated by ``d``: vertically so its
    lowest point is at z = 0 on *ground* frames; on the ground plane so the toe joint stays at the mean of
-   its positions over each *pinned* interval. ``d`` fades to zero over ``blend_s`` outside contact.
+   its positions over each *pinned* interval. ``d`` fades to zero over ``blend_s`` outside contact. A
+   foot whose toe moves faster than ``speed_off`` and is not pinned keeps ``swing_clearance`` above the
+   ground (swinging in or landing, it does not scrape).
 6. **Leg IK:** the knee hinge angle gives the hip-ankle distance (closed form, the solution nearest the
    source's angle, clamped to the leg's reach), then the hip turns by the shortest arc that points the leg
    at the target ankle; the ankle's local rotation restores the foot's world orientation.
@@ -63,6 +69,7 @@ class ContactSettings:
     smooth_s: float = 0.05
     arm_clearance: float = 0.005
     arm_max_deg: float = 45.0
+    swing_clearance: float = 0.006
 
 
 @dataclass
@@ -284,6 +291,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     loop = bool(clip.loop) and frames > 2
     period = frames - 1
     rot = np.repeat(clip.joint_rot[None].astype(np.float64), u, axis=0)
+    _unbend_knees(rot, off)
     root = np.asarray(leg_scale, dtype=np.float64)[:, None, None] * clip.root_pos[None]
     root[..., 2] += np.asarray(lift, dtype=np.float64)[:, None]
     pos, quat = forward_kinematics(off, root, rot)
@@ -331,6 +339,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     pos, quat = forward_kinematics(off, root, rot)
 
     # 5. Foot targets (world positions of the ankle joints).
+    v_off = s.speed_off[0] + s.speed_off[1] * root_speed
     targets = []
     for j, side in enumerate(sides):
         ankle, toe = idx[side]["ankle"], idx[side]["toe"]
@@ -339,6 +348,9 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         d[..., 2:] = _fade_loop(np.where(ground[..., j], -low, 0.0)[..., None], ground[..., j], blend, loop, period)
         d[..., 2] = np.maximum(d[..., 2], -low)  # never below the ground
         ext = _unroll_points(pos[:, :, toe], root, psi, loop, period)
+        # A foot that moves faster than a stance foot (swinging in, or landing) keeps clear of the ground.
+        fast = _middle(_speed(ext, fps) > v_off, loop, period) & ~pinned[..., j]
+        d[..., 2] = np.where(fast, np.maximum(d[..., 2], s.swing_clearance - low), d[..., 2])
         mask = _unroll(pinned[..., j], loop, period)
         pin_d = np.zeros(ext.shape[:2] + (2,))
         for i in range(u):
@@ -349,18 +361,39 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
             d[:, -1] = rm.quat_rotate(_axis_angle(_Z, psi), d[:, -1])
         targets.append((pos[:, :, ankle] + d, (np.abs(d).max(axis=-1) > 0.0) | (weights[..., j] > 0.0)))
 
-    # The pelvis comes down where a target is out of the leg's reach (98 % of full extension).
+    # The pelvis comes down where the foot carrying it (the lowest ground foot) cannot reach its target
+    # (98 % of full extension, or the pose's own extension where straighter); out-of-reach targets of the
+    # other foot (one leaving the ground at toe-off, pulled down while within the hysteresis band) are
+    # raised to what the leg reaches instead, so they do not pull the pelvis below the source's height.
+    lows = np.stack([foot_low(side) for side in sides], axis=-1)
+    carrying = np.where(ground, lows, np.inf).argmin(axis=-1)
+    reach = []
+    for side in sides:
+        full = (np.linalg.norm(off[:, idx[side]["knee"]], axis=-1)
+                + np.linalg.norm(off[:, idx[side]["ankle"]], axis=-1))[:, None]
+        now = np.linalg.norm(pos[:, :, idx[side]["ankle"]] - pos[:, :, idx[side]["hip"]], axis=-1)
+        reach.append(np.maximum(0.98 * full, np.minimum(now, full)))
+
+    def excess(j, side):
+        """How far [m] the hip is above the highest point from which the leg reaches its target."""
+        target, active = targets[j]
+        hip = pos[:, :, idx[side]["hip"]]
+        dxy = np.linalg.norm((target - hip)[..., :2], axis=-1)
+        top = target[..., 2] + np.sqrt(np.maximum(reach[j] ** 2 - dxy ** 2, 0.0))
+        return np.where(active, hip[..., 2] - top, 0.0), dxy
+
     drop = np.zeros((u, frames))
-    for (target, active), side in zip(targets, sides):
-        hip = idx[side]["hip"]
-        reach = 0.98 * (np.linalg.norm(off[:, idx[side]["knee"]], axis=-1)
-                        + np.linalg.norm(off[:, idx[side]["ankle"]], axis=-1))[:, None]
-        dxy = np.linalg.norm((target - pos[:, :, hip])[..., :2], axis=-1)
-        top = target[..., 2] + np.sqrt(np.maximum(reach ** 2 - dxy ** 2, 0.0))
-        drop = np.maximum(drop, np.where(active, pos[:, :, hip, 2] - top, 0.0))
+    for j, side in enumerate(sides):
+        drop = np.maximum(drop, np.where(ground[..., j] & (carrying == j), excess(j, side)[0], 0.0))
     if np.any(drop > 0.0):
         root[..., 2] -= np.maximum(_smooth(_max_filter(drop, smooth, span), smooth, span), drop)
         pos, quat = forward_kinematics(off, root, rot)
+    for j, side in enumerate(sides):
+        over, dxy = excess(j, side)
+        raise_to = pos[:, :, idx[side]["hip"], 2] - np.sqrt(np.maximum(reach[j] ** 2 - dxy ** 2, 0.0))
+        raise_to = np.minimum(raise_to, np.maximum(targets[j][0][..., 2], pos[:, :, idx[side]["ankle"], 2]))
+        other = (over > 0.0) & ~(ground[..., j] & (carrying == j))
+        targets[j][0][..., 2] = np.where(other, np.maximum(targets[j][0][..., 2], raise_to), targets[j][0][..., 2])
 
     # 6. Leg IK.
     for (target, active), side in zip(targets, sides):
@@ -370,6 +403,38 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     # 7. Arms.
     shoulder_deg = _arms(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period)
     return CleanReference(root, rot, ground, pinned, shoulder_deg)
+
+
+def _lean(v, axis):
+    """Signed angle [rad] about ``axis`` (3,) from straight down to vectors ``v`` (..., 3)."""
+    down = np.array([0.0, 0.0, -1.0])
+    return np.arctan2(np.sum(np.cross(down, v) * axis, -1), np.sum(down * v, -1))
+
+
+def _unbend_knees(rot, off):
+    """Knee hinges in place on ``rot`` (U, F, B, 4): the knee's bone angle becomes the source's.
+
+    The clip's knee angles are bone angles of the source's straight rest leg (``skeleton.rest_directions``:
+    thigh and shin straight down), but a body's own rest leg is bent: its knee joint sits ahead of the
+    hip-ankle line (the base body's thigh leans 4.9° forward, its shin 3.3° back: 8° of flexion at rest).
+    Copied as they are, the clip's angles add to that bend, so the leg is shorter than the source's in
+    every frame, and the more so the more it flexes (8° more at 40° of flexion takes 3 % off the hip-ankle
+    distance): the pelvis, put down until a foot touches, dips further than the source's. The hinge loses
+    the rest bend (clamped to the knee's limits); the ankle keeps the foot's world orientation; the hip
+    keeps the body's own thigh direction (stride and step width unchanged).
+    """
+    axes = skeleton.joint_axes()
+    for side in ("left", "right"):
+        knee, ankle = (skeleton.body_index(f"{side}_{p}") for p in ("knee", "ankle"))
+        axis = axes[knee]
+        lo, hi = np.radians(skeleton.SKELETON[knee].limit_deg)
+        bend = _lean(off[:, knee], axis) - _lean(off[:, ankle], axis)  # (U,): < 0, knee ahead of the leg line
+        phi = rm.quat_twist_angle(rot[:, :, knee], axis)  # (U, F)
+        new = np.clip(phi + bend[:, None], lo, hi)
+        q_knee = _axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
+        keep = _axis_angle(np.broadcast_to(axis, new.shape + (3,)), phi - new)  # R(φ')⁻¹ R(φ)
+        rot[:, :, ankle] = rm.quat_normalize(rm.quat_mul(keep, rot[:, :, ankle]))
+        rot[:, :, knee] = q_knee
 
 
 def _interpolate_gaps(values, has, loop, period):
