@@ -35,6 +35,7 @@ import warp as wp
 import shapeverse_warp.sim.world as sim_world
 from shapeverse_warp.env.factory import base_body, make_env, tile_bodies
 from shapeverse_warp.env.imitation_env import EnvConfig
+from shapeverse_warp.sim.graph import FrameGraph
 from shapeverse_warp.sim.world import CharacterWorlds, SimConfig
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -111,21 +112,28 @@ def bench_env(specs, env_count, device, sim_cfg: SimConfig, warmup: int, frames:
 
 
 def bench_raw(bodies, device, sim_cfg: SimConfig, warmup: int, frames: int, seed: int) -> tuple[float, bool, dict]:
-    """Raw physics: CharacterWorlds.step with random small PD offsets copied in every frame."""
+    """Raw physics: CharacterWorlds.step (captured with the state commit, as the env does) with random small
+    PD offsets copied in every frame."""
     sim = CharacterWorlds(bodies, sim_cfg, device=device, base_subtree_mass=base_body().subtree_mass[0])
+    state, state_next, control = sim.state(), sim.state(), sim.control()
+    graph = FrameGraph(sim.device, enabled=sim_cfg.use_graph and sim.graph_supported())
     rng = np.random.default_rng(seed)
     bank = [wp.array(rng.uniform(-0.05, 0.05, size=(bodies.count, sim.body_count, 3)).astype(np.float32),
                      dtype=wp.vec3, device=sim.device) for _ in range(8)]
 
+    def physics():
+        sim.step(state, state_next, control)
+        state.assign(state_next)
+
     def frame(i):
-        wp.copy(sim.action, bank[i % len(bank)])
-        sim.step()
+        wp.copy(control.action, bank[i % len(bank)])
+        graph.launch(physics)
 
     for i in range(warmup):
         frame(i)
-    sim.read_state()
+    sim.read_state(state)
     pos = sim.body_pos.numpy()
-    sane = bool(np.isfinite(pos).all() and np.isfinite(sim.state.joint_qd.numpy()).all() and (pos[:, 0, 2] > 0.0).all())
+    sane = bool(np.isfinite(pos).all() and np.isfinite(state.joint_qd.numpy()).all() and (pos[:, 0, 2] > 0.0).all())
     elapsed = _timed(sim.device, frame, frames)
     details = {"raw_step_ms": 1e3 * elapsed / frames}
     return bodies.count * frames / elapsed, sane, details

@@ -43,6 +43,7 @@ SETTINGS = {
 def measure(name, overrides, device, envs, seconds, frames, repeats):
     from shapeverse_warp.body.select import resolve_bodies
     from shapeverse_warp.body.shape_space import bodies_from_betas
+    from shapeverse_warp.sim.graph import FrameGraph
     from shapeverse_warp.sim.tracking import track_reference
     from shapeverse_warp.sim.world import CharacterWorlds, SimConfig
 
@@ -53,9 +54,19 @@ def measure(name, overrides, device, envs, seconds, frames, repeats):
     bodies = bodies_from_betas(np.random.default_rng(0).uniform(-1.5, 1.5, size=(envs, 2)))
     worlds = CharacterWorlds(bodies, sim_cfg, device=device)
     warm = track_reference(bodies, "walk", seconds=0.5, worlds=worlds)
-    worlds.set_root_hold(np.ones(envs))  # keep tracking the last reference frame with the roots held
-    seconds_per_run = _time(worlds.step, frames, repeats, worlds.device)
-    worlds.read_state()
+    # Timed: the PD holding the rest pose with the roots held (the tracking's physics, without its host-side
+    # reference evaluation), one captured frame per step as the env runs it.
+    state, state_next, control = worlds.state(), worlds.state(), worlds.control()
+    worlds.set_root_hold(control, np.ones(envs), np.concatenate(
+        [bodies.joint_offset[:, 0], np.tile([0.0, 0.0, 0.0, 1.0], (envs, 1))], axis=1))
+    graph = FrameGraph(worlds.device, enabled=sim_cfg.use_graph and worlds.graph_supported())
+
+    def physics():
+        worlds.step(state, state_next, control)
+        state.assign(state_next)
+
+    seconds_per_run = _time(lambda: graph.launch(physics), frames, repeats, worlds.device)
+    worlds.read_state(state)
     sane = bool(np.isfinite(worlds.body_pos.numpy()).all() and np.isfinite(warm).all())
     return {
         "benchmark": "physics_settings", "setting": name, "overrides": overrides,

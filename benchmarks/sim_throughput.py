@@ -55,18 +55,29 @@ def _time(fn, frames, repeats, device):
 
 
 def bench_character(envs, device, frames, repeats, substeps):
+    from shapeverse_warp.sim.graph import FrameGraph
     from shapeverse_warp.sim.world import CharacterWorlds, SimConfig
 
     worlds = CharacterWorlds(_bodies(envs), SimConfig(substeps=substeps), device=device)
+    state, state_next, control = worlds.state(), worlds.state(), worlds.control()
+    graph = FrameGraph(worlds.device, enabled=worlds.cfg.use_graph and worlds.graph_supported())
     rng = np.random.default_rng(1)
     # Small random PD target offsets keep the worlds sane while every joint works.
-    worlds.action.assign(rng.uniform(-0.1, 0.1, size=(envs, worlds.body_count, 3)).astype(np.float32))
+    control.action.assign(rng.uniform(-0.1, 0.1, size=(envs, worlds.body_count, 3)).astype(np.float32))
+
+    def physics():
+        worlds.step(state, state_next, control)
+        state.assign(state_next)
+
+    def frame():
+        graph.launch(physics)
+
     for _ in range(10):
-        worlds.step()
-    worlds.read_state()
+        frame()
+    worlds.read_state(state)
     pos = worlds.body_pos.numpy()
     sane = bool(np.isfinite(pos).all() and (pos[:, 0, 2] > 0.2).all())
-    seconds = _time(worlds.step, frames, repeats, worlds.device)
+    seconds = _time(frame, frames, repeats, worlds.device)
     return {"env_steps_per_s": envs * frames / seconds, "sane": sane}
 
 

@@ -16,10 +16,10 @@ import warp as wp
 
 from shapeverse_warp.body.presets import PRESETS
 from shapeverse_warp.body.select import resolve_bodies
-from shapeverse_warp.body.skeleton import BODY_COUNT, JOINT_REVOLUTE, joint_axes, joint_types
-from shapeverse_warp.maths import quat_twist_angle
+from shapeverse_warp.body.skeleton import BODY_COUNT
 from shapeverse_warp.motion.loaders import load_motion
 from shapeverse_warp.motion.retarget import ReferenceMotion
+from shapeverse_warp.sim.graph import FrameGraph
 from shapeverse_warp.sim.world import CharacterWorlds
 
 
@@ -39,32 +39,38 @@ class Example:
         base = self.bodies.subtree_mass[self.names.index("base")]
         self.worlds = CharacterWorlds(self.bodies, device=device, base_subtree_mass=base)
         self.device = self.worlds.device
+        # The worlds keep no state: the example owns the state pair, the control and the frame's graph.
+        self.state, self.state_next = self.worlds.state(), self.worlds.state()
+        self.control = self.worlds.control()
+        self.graph = FrameGraph(self.device, enabled=self.worlds.cfg.use_graph and self.worlds.graph_supported())
         self.hold_frames, self.free_frames = hold_frames, free_frames
         reference = ReferenceMotion(load_motion("walk"), self.bodies, device=self.device)
-        state = reference.allocate_state(n)
-        reference.evaluate(wp.zeros(n, dtype=float, device=self.device), state)
-        ref = state.numpy()
-        angle = np.zeros((n, BODY_COUNT))
-        axes = joint_axes().astype(np.float64)
-        for b in np.flatnonzero(joint_types() == JOINT_REVOLUTE):
-            angle[:, b] = quat_twist_angle(ref["joint_q"][:, b], axes[b])
+        ref_state = reference.allocate_state(n)
+        reference.evaluate(wp.zeros(n, dtype=float, device=self.device), ref_state)
+        ref = ref_state.numpy()
         w = self.worlds
-        wp.copy(w.ref_joint_q, state.joint_q)
-        w.ref_joint_angle.assign(angle.astype(np.float32))
+        w.set_reference(self.control, ref_state)
+        self.control.target_joint_vel.zero_()  # a pose to hold: damp toward rest, not along the clip
         root_pos = ref["body_pos"][:, 0]
-        w.set_state(wp.ones(n, dtype=int, device=self.device), wp.array(root_pos, dtype=wp.vec3, device=self.device),
-                    wp.zeros(n, dtype=wp.vec3, device=self.device), state.joint_q,
-                    wp.zeros((n, BODY_COUNT), dtype=wp.vec3, device=self.device))
-        w.set_root_hold(np.ones(n), np.concatenate([root_pos, ref["body_quat"][:, 0]], axis=1))
+        dev = self.device
+        w.set_state(self.state, self.control, wp.ones(n, dtype=int, device=dev),
+                    wp.array(root_pos, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.vec3, device=dev),
+                    ref_state.joint_q, wp.zeros((n, BODY_COUNT), dtype=wp.vec3, device=dev))
+        w.set_root_hold(self.control, np.ones(n), np.concatenate([root_pos, ref["body_quat"][:, 0]], axis=1))
         self.frame = 0
         self.pelvis_height = []
         self.body_pos, self.body_quat = [], []
 
+    def _physics(self):
+        self.worlds.step(self.state, self.state_next, self.control)
+        self.state.assign(self.state_next)
+
     def step(self):
         if self.frame == self.hold_frames:
-            self.worlds.set_root_hold(np.zeros(self.worlds.world_count))
-        self.worlds.step()
-        self.worlds.read_state()
+            self.worlds.set_root_hold(self.control, np.zeros(self.worlds.world_count))
+            self.graph.invalidate()  # the solver was told about the released roots
+        self.graph.launch(self._physics)
+        self.worlds.read_state(self.state)
         pos = self.worlds.body_pos.numpy()
         self.body_pos.append(pos.copy())
         self.body_quat.append(self.worlds.body_quat.numpy().copy())

@@ -46,11 +46,11 @@ def measure_energy(body: str = "base", motion: str = "walk", mode: str = "held",
     env = make_env([body], motion, cfg, sim_cfg=sim_cfg, device=device)
     env.reset()
     m_j = env.bodies.subtree_mass[0]  # (B,) [kg]
-    sim = env.sim
+    sim, control = env.sim, env.control
     actions = torch.zeros(1, env.num_actions, device=env.device)
     cycle_frames = int(round(env.clip_duration / env.frame_dt))
     if mode == "held":
-        sim.set_root_hold(np.ones(1))
+        sim.set_root_hold(control, np.ones(1))  # before the env's first step captures its graph
         total = warmup_frames + int(round(cycles * cycle_frames))
         first = warmup_frames
     else:
@@ -64,9 +64,9 @@ def measure_energy(body: str = "base", motion: str = "walk", mode: str = "held",
             next_time.assign(env.ref_time.numpy() + env.frame_dt)
             env.reference.evaluate(next_time, env.ref_now)
             root = np.concatenate([env.ref_now.body_pos.numpy()[0, 0], env.ref_now.body_quat.numpy()[0, 0]])
-            sim.hold_coords.assign(root[None].astype(np.float32))
+            control.hold_coords.assign(root[None].astype(np.float32))
         env.step(actions)
-        tau = sim.torque.numpy()[0]  # (B, 3) [N m], last substep; root row is not a joint torque
+        tau = control.torque.numpy()[0]  # (B, 3) [N m], last substep; root row is not a joint torque
         energies.append(float(np.sum((m_j[1:, None] * tau[1:]) ** 2)))
         pelvis_z.append(float(sim.body_pos.numpy()[0, 0, 2]))
         pose.append(float(env.terms_t[0, 0]))

@@ -30,7 +30,8 @@ class SimConfig:
         revolute_as_spherical: make knees, elbows and toes ball joints.
         nconmax: contacts per world (None: sized from the character).
         njmax: constraint rows per world (None: sized from the character).
-        use_graph: capture the substep loop in a Warp graph (CUDA; CPU too where Warp supports it).
+        use_graph: let callers capture a frame (physics, or the env's whole step) in one Warp graph (CUDA; CPU too
+            where Warp supports it).
     """
 
     fps: float = 60.0

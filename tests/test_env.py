@@ -65,9 +65,9 @@ def test_invalid_state_is_terminated_and_reset(device):
         env.step(_zeros(env))
     length_before = env.episode_length.numpy().copy()
     time_before = env.ref_time.numpy().copy()
-    qd = env.sim.state.joint_qd.numpy()
+    qd = env.state.joint_qd.numpy()
     qd[1 * env.sim.dof_count + 7] = np.nan  # world 1, a hip DOF
-    env.sim.state.joint_qd.assign(qd)
+    env.state.joint_qd.assign(qd)
     obs, rewards, dones, extras = env.step(_zeros(env))
     cause = env.cause_t.cpu().numpy()
     assert cause.tolist() == [0, 5, 0]
@@ -89,7 +89,7 @@ def test_invalid_state_is_terminated_and_reset(device):
     for _ in range(3):
         obs, rewards, dones, _ = env.step(_zeros(env))
         assert torch.isfinite(obs).all() and torch.isfinite(rewards).all()
-    assert np.isfinite(env.sim.state.joint_qd.numpy()).all()
+    assert np.isfinite(env.state.joint_qd.numpy()).all()
     assert env.cause_t[1] != 5
 
 
@@ -104,9 +104,9 @@ def test_fall_and_time_out_through_the_env(device):
     root = np.array([[0.0, 0.0, 0.4]] * n)
     mask = np.array([0, 0, 1], dtype=np.int32)
     dev = env.wp_device
-    env.sim.set_state(wp.array(mask, dtype=int, device=dev), wp.array(root, dtype=wp.vec3, device=dev),
-                      wp.zeros(n, dtype=wp.vec3, device=dev), wp.array(local_q, dtype=wp.quat, device=dev),
-                      wp.zeros((n, b), dtype=wp.vec3, device=dev))
+    env.sim.set_state(env.state, env.control, wp.array(mask, dtype=int, device=dev),
+                      wp.array(root, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.vec3, device=dev),
+                      wp.array(local_q, dtype=wp.quat, device=dev), wp.zeros((n, b), dtype=wp.vec3, device=dev))
     length = env.episode_length.numpy()
     length[0] = env.max_episode_length - 1
     env.episode_length.assign(length)
@@ -134,7 +134,7 @@ def test_views_are_zero_copy_and_actions_clip(device):
         obs, rewards, _, _ = env.step(direction * scale)
         assert obs.data_ptr() == env.obs.ptr and rewards.data_ptr() == env.rewards.ptr
         assert torch.isfinite(obs).all()
-        offsets[scale] = env.sim.action.numpy().copy()
+        offsets[scale] = env.control.action.numpy().copy()
     clip = env.action_clip
     np.testing.assert_array_equal(offsets[clip], offsets[3.0 * clip])
     assert np.abs(offsets[clip]).max() == pytest.approx(env.action_scale * clip)
@@ -177,6 +177,6 @@ def test_mixed_presets_1000_frames_without_nan():
             obs, rewards, dones, extras = env.step(actions)
             done_count += int(dones.sum())
             assert torch.isfinite(obs).all() and torch.isfinite(rewards).all()
-        assert np.isfinite(env.sim.state.joint_q.numpy()).all()
+        assert np.isfinite(env.state.joint_q.numpy()).all()
         assert done_count > 0  # the episodes did end and restart along the way
         assert float(extras["log"]["termination/invalid"]) == 0.0

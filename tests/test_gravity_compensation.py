@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 from bodies import make_bodies
+from sim_driver import SimDriver
 from test_sim import _random_pose, _set_pose
 from test_sim_state import _fk
 
@@ -49,7 +50,7 @@ def test_soft_pd_holds_a_pose_with_gravity_compensation(device, rng, compensate)
     with it the pose holds within 1 cm (the feed-forward is exact for a held root)."""
     bodies = make_bodies([0.95, 1.1], girths=[1.0, 1.2])
     control = ControlConfig(gains=scaled_gains(0.1), gravity_compensation=compensate)
-    worlds = CharacterWorlds(bodies, control_cfg=control, device=device)
+    worlds = SimDriver(CharacterWorlds(bodies, control_cfg=control, device=device))
     n = worlds.world_count
     local_q, angle = _random_pose(rng, n, scale=0.05)
     root_pos = bodies.joint_offset[:, 0] + [0.0, 0.0, 0.2]

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 from bodies import make_bodies
+from sim_driver import SimDriver
 from test_sim_state import _fk
 
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, JOINT_REVOLUTE, joint_axes, joint_types
@@ -42,8 +43,8 @@ def _set_pose(worlds, local_q, angle, root_pos, hold=True):
     """Reference = initial state = the pose; roots pinned at ``root_pos`` when ``hold``."""
     n = worlds.world_count
     zeros = wp.zeros(n, dtype=wp.vec3)
-    worlds.ref_joint_q.assign(local_q.astype(np.float32))
-    worlds.ref_joint_angle.assign(angle.astype(np.float32))
+    worlds.control.target_joint_q.assign(local_q.astype(np.float32))
+    worlds.control.target_joint_angle.assign(angle.astype(np.float32))
     worlds.set_state(wp.array(np.ones(n, np.int32), dtype=int), wp.array(root_pos.astype(np.float32), dtype=wp.vec3),
                      zeros, wp.array(local_q.astype(np.float32), dtype=wp.quat),
                      wp.zeros((n, BODY_COUNT), dtype=wp.vec3))
@@ -82,7 +83,7 @@ def test_dropped_capsule_rests_at_its_radius(device, lying):
 
 def test_per_world_parameters_in_solver(device):
     bodies = make_bodies([0.85, 1.0, 1.15], girths=[0.9, 1.3, 1.05])
-    worlds = CharacterWorlds(bodies, device=device)
+    worlds = SimDriver(CharacterWorlds(bodies, device=device))
     picks = (0, 2, 16)  # pelvis, left knee, left elbow
     # The three bodies differ, so a shared (not per-world) parameter would fail here.
     assert np.ptp(bodies.mass[:, 2]) > 0.5
@@ -116,7 +117,7 @@ def _ragdoll_bodies(kind):
 def test_passive_ragdoll_falls_without_nan(device, kind):
     bodies = _ragdoll_bodies(kind)
     zero_gains = ControlConfig(gains={group: [0.0, 0.0, 0.0] for group in DEFAULT_GAINS})
-    worlds = CharacterWorlds(bodies, control_cfg=zero_gains, device=device)
+    worlds = SimDriver(CharacterWorlds(bodies, control_cfg=zero_gains, device=device))
     lowest, lowest_at_rest = np.inf, np.inf
     for frame in range(600):  # 10 s at 60 Hz
         worlds.step()
@@ -134,12 +135,12 @@ def test_passive_ragdoll_falls_without_nan(device, kind):
     assert lowest_at_rest > -0.01
     # It did fall: every pelvis ends far below its standing height.
     assert (pos[:, 0, 2] < 0.6 * bodies.joint_offset[:, 0, 2]).all()
-    assert np.abs(worlds.torque.numpy()).max() == 0.0
+    assert np.abs(worlds.control.torque.numpy()).max() == 0.0
 
 
 def test_pd_holds_a_pose_with_root_held(device, rng):
     bodies = make_bodies([0.9, 1.0, 1.1], girths=[1.2, 1.0, 0.9])
-    worlds = CharacterWorlds(bodies, device=device)
+    worlds = SimDriver(CharacterWorlds(bodies, device=device))
     n = worlds.world_count
     local_q, angle = _random_pose(rng, n, scale=0.05)
     root_pos = bodies.joint_offset[:, 0] + [0.0, 0.0, 0.1]
@@ -151,7 +152,7 @@ def test_pd_holds_a_pose_with_root_held(device, rng):
         worlds.read_state()
         worst = max(worst, np.linalg.norm(worlds.body_pos.numpy() - expected, axis=-1).max())
     assert worst < 0.03
-    assert np.abs(worlds.torque.numpy()).max() > 1.0  # the PD is doing the work against gravity
+    assert np.abs(worlds.control.torque.numpy()).max() > 1.0  # the PD is doing the work against gravity
 
 
 def test_mujoco_warp_matches_mujoco_c(rng):
@@ -160,11 +161,11 @@ def test_mujoco_warp_matches_mujoco_c(rng):
     root_pos = bodies.joint_offset[:, 0] + [0.0, 0.0, 0.15]
     trajectories = {}
     for solver in ("mujoco_warp", "mujoco_c"):
-        worlds = CharacterWorlds(bodies, SimConfig(solver=solver), device="cpu")
+        worlds = SimDriver(CharacterWorlds(bodies, SimConfig(solver=solver), device="cpu"))
         _set_pose(worlds, local_q, angle, root_pos)
         # Reference = T-pose: the PD swings every joint from the random pose back to rest.
-        worlds.ref_joint_q.assign(np.tile([0.0, 0.0, 0.0, 1.0], (1, BODY_COUNT, 1)).astype(np.float32))
-        worlds.ref_joint_angle.zero_()
+        worlds.control.target_joint_q.assign(np.tile([0.0, 0.0, 0.0, 1.0], (1, BODY_COUNT, 1)).astype(np.float32))
+        worlds.control.target_joint_angle.zero_()
         frames = []
         for _ in range(30):  # 0.5 s
             worlds.step()
@@ -181,7 +182,7 @@ def test_held_root_carries_the_weight(device, rng):
     were only reset after each substep would fall freely inside it, and the limbs would keep their pose)."""
     bodies = make_bodies([1.0, 1.1])
     zero_gains = ControlConfig(gains={group: [0.0, 0.0, 0.0] for group in DEFAULT_GAINS})
-    worlds = CharacterWorlds(bodies, control_cfg=zero_gains, device=device)
+    worlds = SimDriver(CharacterWorlds(bodies, control_cfg=zero_gains, device=device))
     n = worlds.world_count
     root_pos = bodies.joint_offset[:, 0] + [0.0, 0.0, 0.3]
     _set_pose(worlds, np.tile([0.0, 0.0, 0.0, 1.0], (n, BODY_COUNT, 1)), np.zeros((n, BODY_COUNT)), root_pos)
@@ -193,3 +194,28 @@ def test_held_root_carries_the_weight(device, rng):
     wrist = BODY_NAMES.index("left_wrist")
     rest_wrist_z = root_pos[:, 2] + bodies.rest_positions()[:, wrist, 2] - bodies.rest_positions()[:, 0, 2]
     assert (pos[:, wrist, 2] < rest_wrist_z - 0.1).all()
+
+
+def test_step_reads_state_in_and_keeps_nothing(device, rng):
+    """``step(state_in, state_out, control)`` leaves ``state_in`` as it was, and stepping the same input with the
+    same control again gives the same frame (only the solver's warm start remembers the first)."""
+    bodies = make_bodies([0.95, 1.05], girths=[1.1, 1.0])
+    worlds = CharacterWorlds(bodies, device=device)
+    n = worlds.world_count
+    state_in, state_out = worlds.state(), worlds.state()
+    control = worlds.control()
+    local_q, angle = _random_pose(rng, n, scale=0.1)
+    control.target_joint_q.assign(local_q.astype(np.float32))
+    control.target_joint_angle.assign(angle.astype(np.float32))
+    control.action.assign(rng.uniform(-0.1, 0.1, size=(n, BODY_COUNT, 3)).astype(np.float32))
+    before = state_in.joint_q.numpy().copy(), state_in.joint_qd.numpy().copy()
+    prev_valid = control.prev_valid.numpy().copy()
+    worlds.step(state_in, state_out, control)
+    first = state_out.joint_q.numpy().copy()
+    np.testing.assert_array_equal(state_in.joint_q.numpy(), before[0])
+    np.testing.assert_array_equal(state_in.joint_qd.numpy(), before[1])
+    assert np.abs(first - before[0]).max() > 1e-4  # the frame moved the bodies
+    # Same input, same control (its previous targets restored): same frame.
+    control.prev_valid.assign(prev_valid)
+    worlds.step(state_in, state_out, control)
+    np.testing.assert_allclose(state_out.joint_q.numpy(), first, atol=1e-4)

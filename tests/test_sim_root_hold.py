@@ -3,6 +3,7 @@ the hold, a walk on the legs does not rock the pelvis into the spine."""
 
 import numpy as np
 from bodies import make_bodies
+from sim_driver import SimDriver
 
 from shapeverse_warp.sim.world import HELD_ROOT_ARMATURE, CharacterWorlds, SimConfig
 
@@ -14,7 +15,7 @@ def _solver_root_armature(worlds):
 
 def test_held_root_armature_is_per_world_and_released():
     bodies = make_bodies([0.9, 1.15, 1.0], [1.0, 1.3, 1.1])
-    worlds = CharacterWorlds(bodies, SimConfig(armature=0.02), device="cpu")
+    worlds = SimDriver(CharacterWorlds(bodies, SimConfig(armature=0.02), device="cpu"))
     builder_root = _solver_root_armature(worlds).copy()
     assert np.all(builder_root < 1.0)
     joints_before = worlds.solver.mjw_model.dof_armature.numpy().reshape(worlds.world_count, -1)[:, 6:].copy()
@@ -42,7 +43,7 @@ def _spine_drift_with_swinging_legs(monkeypatch, root_armature):
 
     monkeypatch.setattr(world, "HELD_ROOT_ARMATURE", root_armature)
     bodies = make_bodies([1.0])
-    worlds = CharacterWorlds(bodies, device="cpu")
+    worlds = SimDriver(CharacterWorlds(bodies, device="cpu"))
     worlds.model.set_gravity((0.0, 0.0, 0.0))
     worlds.solver.notify_model_changed(newton.ModelFlags.MODEL_PROPERTIES)
     root = bodies.joint_offset[:, 0] + [0.0, 0.0, 0.5]
@@ -62,8 +63,8 @@ def _spine_drift_with_swinging_legs(monkeypatch, root_armature):
             angle = sign * amplitude * np.sin(omega * t)
             target[0, hip] = [0.0, np.sin(angle / 2), 0.0, np.cos(angle / 2)]  # pitch about +Y (left axis)
             velocity[0, hip, 1] = sign * amplitude * omega * np.cos(omega * t)
-        worlds.ref_joint_q.assign(target)
-        worlds.ref_joint_vel.assign(velocity)
+        worlds.control.target_joint_q.assign(target)
+        worlds.control.target_joint_vel.assign(velocity)
         worlds.step()
         worlds.read_state()
         w = np.abs(worlds.local_q.numpy()[0, spine, 3]).clip(0.0, 1.0)

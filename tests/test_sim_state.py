@@ -127,10 +127,12 @@ def _fk(bodies, root_pos, root_vel, local_q, local_w):
 
 @pytest.mark.parametrize("masked", [False, True])
 def test_set_state_read_state_round_trip(device, rng, masked):
+    from sim_driver import SimDriver
+
     from shapeverse_warp.sim.world import CharacterWorlds
 
     bodies = make_bodies([0.9, 1.1], girths=[1.2, 0.9])
-    worlds = CharacterWorlds(bodies, device=device)
+    worlds = SimDriver(CharacterWorlds(bodies, device=device))
     n = worlds.world_count
     types, axes = joint_types(), joint_axes().astype(np.float64)
     local_q = _unit_quats(rng, (n, BODY_COUNT))

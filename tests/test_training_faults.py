@@ -40,7 +40,7 @@ def _ppo_cfg() -> PPOConfig:
 
 class PoisonOnce:
     """Wraps ``env.step``: before step ``POISON_STEP`` writes ``value`` into one DOF of one world's joint
-    velocities (``sim.state.joint_qd``), as a solver blow-up would; records what each step returned."""
+    velocities (``env.state.joint_qd``), as a solver blow-up would; records what each step returned."""
 
     def __init__(self, env, value: float):
         self.env = env
@@ -52,9 +52,9 @@ class PoisonOnce:
 
     def __call__(self, actions):
         if self.step_count == POISON_STEP:
-            qd = self.env.sim.state.joint_qd.numpy()
+            qd = self.env.state.joint_qd.numpy()
             qd[POISONED_WORLD * self.env.sim.dof_count + 7] = self.value  # a hip DOF of that world
-            self.env.sim.state.joint_qd.assign(qd)
+            self.env.state.joint_qd.assign(qd)
         self.step_count += 1
         obs, rewards, dones, extras = self.inner(actions)
         self.causes.append(self.env.cause_t.cpu().numpy().copy())

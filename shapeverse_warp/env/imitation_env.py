@@ -4,9 +4,11 @@ Orchestration only: every number is computed by a kernel (kernels/imitation.py, 
 retargeting kernel) on the simulation device; torch sees zero-copy views of the Warp arrays. One
 ``step`` is, in order (all launches, no host synchronisation, captured in one graph when possible):
 
-1. actions -> clipped, scaled PD offsets per body;
-2. reference at t + dt (kept from the end of the previous step) -> PD targets;  3. substeps (PD torques
-   every substep, solver);  4. clip time += dt;  5. canonical state read back;  6. reward terms;
+1. actions -> clipped, scaled PD offsets per body (the env's ``PDControl``);
+2. reference at t + dt (kept from the end of the previous step) -> PD targets (``set_reference``);
+3. substeps (PD torques every substep, solver) from ``state`` into ``state_next``, copied back into
+   ``state`` (the env owns the state pair and the one graph);  4. clip time += dt;  5. canonical state read
+   back;  6. reward terms;
 7. termination;  8. reference at the next frame (the step's one evaluation of every env) -> final
    observation (before reset, for time-out bootstrapping); invalid envs' reward and final observation
    zeroed;
@@ -24,10 +26,10 @@ from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import imitation as ki
-from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.motion.clip import MotionClip
 from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState
 from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, SimConfig
+from shapeverse_warp.sim.graph import FrameGraph
 from shapeverse_warp.sim.world import CharacterWorlds
 
 __all__ = ["REWARD_COLUMN", "REWARD_TERMS", "TERMINATION_CAUSES", "EnvConfig", "ImitationEnv", "RewardConfig",
@@ -97,6 +99,11 @@ class ImitationEnv:
 
         self.sim = CharacterWorlds(bodies, sim_cfg, control_cfg, device=self.wp_device,
                                    base_subtree_mass=self.base_subtree_mass)
+        # The env owns the simulation state (a pair: a frame steps state -> state_next and copies the result
+        # back, so a captured graph sees the same arrays every replay) and the control.
+        self.state = self.sim.state()
+        self.state_next = self.sim.state()
+        self.control = self.sim.control()
         self.frame_dt = self.sim.frame_dt
         types = self.sim.joint_types_np
         self._setup_actions(types, control_cfg)
@@ -154,7 +161,7 @@ class ImitationEnv:
         self.time_out_t = wp.to_torch(self.time_out)
         self.cause_t = wp.to_torch(self.cause)
         self.episode_length_t = wp.to_torch(self.episode_length)
-        self._graph = None
+        self._graph = FrameGraph(self.wp_device, enabled=self._graph_ok())
 
     # ------------------------------------------------------------------ setup
 
@@ -210,16 +217,16 @@ class ImitationEnv:
         self._shape_theta.assign(values)
         self._theta.assign(values)
         self._theta_probability = 0.0
-        self._graph = None
+        self._graph.invalidate()
 
     def set_bodies(self, bodies: BodyBatch):
         """Replace every env's body in place (no world rebuild); episodes restart. Host-side call, made
         between rollouts (e.g. per-iteration body resampling)."""
         if bodies.count != self.num_envs:
             raise ValueError(f"set_bodies: {bodies.count} bodies for {self.num_envs} envs")
-        self.sim.set_bodies(bodies, base_subtree_mass=self.base_subtree_mass)
+        self.sim.set_bodies(bodies, base_subtree_mass=self.base_subtree_mass, control=self.control)
         self._set_body_arrays(bodies)
-        self._graph = None
+        self._graph.invalidate()
         self.reset()
 
     # ------------------------------------------------------------------ launches
@@ -257,7 +264,8 @@ class ImitationEnv:
         wp.launch(ki.root_from_reference_kernel, dim=self.num_envs,
                   inputs=[self.ref_now.body_pos, self.ref_now.body_lin_vel],
                   outputs=[self._root_pos, self._root_vel], device=self.wp_device)
-        self.sim.set_state(mask, self._root_pos, self._root_vel, self.ref_now.joint_q, self.ref_now.joint_ang_vel)
+        self.sim.set_state(self.state, self.control, mask, self._root_pos, self._root_vel, self.ref_now.joint_q,
+                           self.ref_now.joint_ang_vel)
 
     def _step_launches(self):
         n = self.num_envs
@@ -265,22 +273,21 @@ class ImitationEnv:
         wp.launch(ki.scatter_action_kernel, dim=n,
                   inputs=[self._action_body, self._action_component, self.action_scale, self.action_clip,
                           self.actions],
-                  outputs=[self.sim.action], device=dev)
+                  outputs=[self.control.action], device=dev)
         # PD targets: the reference at the frame being stepped to, ``ref_next`` (every reset, step and
         # state load ends with it evaluated at clip time + dt, so it is not evaluated again here).
-        wp.launch(pd_kernels.reference_targets_kernel, dim=(n, skeleton.BODY_COUNT),
-                  inputs=[self.sim.joint_type, self.sim.joint_axis, self.ref_next.joint_q, self.ref_next.joint_ang_vel],
-                  outputs=[self.sim.ref_joint_q, self.sim.ref_joint_angle, self.sim.ref_joint_vel], device=dev)
-        self.sim.launch_substeps()
+        self.sim.set_reference(self.control, self.ref_next)
+        self.sim.step(self.state, self.state_next, self.control)
+        self.state.assign(self.state_next)
         wp.launch(ki.advance_time_kernel, dim=n, inputs=[self.frame_dt, self.ref_time],
                   outputs=[self.ref_time, self.episode_length], device=dev)
-        self.sim.read_state()
+        self.sim.read_state(self.state)
         ref = self.ref_next  # evaluated at the new time
         wp.launch(ki.reward_kernel, dim=n,
                   inputs=[self._weights, self._scales, float(self.reward_cfg.energy_k), self._theta,
                           self._subtree_mass, self._body_mass, self._body_com, self._end_effectors,
                           self.sim.body_pos, self.sim.body_quat, self.sim.body_ang_vel, self.sim.local_q,
-                          self.sim.local_ang_vel, self.sim.torque, ref.body_pos, ref.body_quat, ref.body_ang_vel,
+                          self.sim.local_ang_vel, self.control.torque, ref.body_pos, ref.body_quat, ref.body_ang_vel,
                           ref.joint_q, ref.joint_ang_vel],
                   outputs=[self.reward_terms, self.rewards], device=dev)
         wp.launch(ki.termination_kernel, dim=n,
@@ -303,7 +310,7 @@ class ImitationEnv:
                   outputs=[self.reward_terms, self.rewards, self.final_obs], device=dev)
         wp.launch(ki.count_step_kernel, dim=1, inputs=[self.step_counter], device=dev)
         self._launch_reset(self.done)
-        self.sim.read_state()
+        self.sim.read_state(self.state)
         self._evaluate_next()
         self._launch_observation(self.obs)
 
@@ -313,7 +320,7 @@ class ImitationEnv:
         """Reset every env at a random clip phase; returns the observations (a view)."""
         wp.launch(ki.count_step_kernel, dim=1, inputs=[self.step_counter], device=self.wp_device)
         self._launch_reset(self.all_envs)
-        self.sim.read_state()
+        self.sim.read_state(self.state)
         self._evaluate_next()
         self._launch_observation(self.obs)
         streams = self._streams()
@@ -325,8 +332,7 @@ class ImitationEnv:
         return self.obs_t
 
     def _graph_ok(self) -> bool:
-        return (self.cfg.use_graph and self.sim.cfg.use_graph and self.sim.cfg.substeps % 2 == 0
-                and self.sim.cfg.solver == "mujoco_warp")
+        return bool(self.cfg.use_graph and self.sim.cfg.use_graph and self.sim.graph_supported())
 
     def _streams(self):
         """(torch's current stream as a Warp stream, Warp's stream) on CUDA; None on the CPU. Wrapped once
@@ -346,14 +352,7 @@ class ImitationEnv:
         if streams is not None:
             # Torch and Warp work on different CUDA streams: order them on the device, without a host sync.
             streams[1].wait_stream(streams[0])
-        if self._graph_ok():
-            if self._graph is None:
-                with wp.ScopedCapture(device=self.wp_device) as capture:
-                    self._step_launches()
-                self._graph = capture.graph
-            wp.capture_launch(self._graph)
-        else:
-            self._step_launches()
+        self._graph.launch(self._step_launches)
         if streams is not None:
             streams[0].wait_stream(streams[1])
         dones = self.done_t.bool()
@@ -369,8 +368,8 @@ class ImitationEnv:
     def state_dict(self) -> dict:
         """Everything needed to continue exactly: engine coordinates, clip times, episode lengths."""
         return {
-            "joint_q": self.sim.state.joint_q.numpy().copy(),
-            "joint_qd": self.sim.state.joint_qd.numpy().copy(),
+            "joint_q": self.state.joint_q.numpy().copy(),
+            "joint_qd": self.state.joint_qd.numpy().copy(),
             "ref_time": self.ref_time.numpy().copy(),
             "episode_length": self.episode_length.numpy().copy(),
             "step_counter": self.step_counter.numpy().copy(),
@@ -380,15 +379,15 @@ class ImitationEnv:
     def load_state_dict(self, state: dict):
         if state["ref_time"].shape[0] != self.num_envs:
             raise ValueError(f"env state for {state['ref_time'].shape[0]} envs, this env has {self.num_envs}")
-        self.sim.state.joint_q.assign(state["joint_q"])
-        self.sim.state.joint_qd.assign(state["joint_qd"])
+        self.state.joint_q.assign(state["joint_q"])
+        self.state.joint_qd.assign(state["joint_qd"])
         self.ref_time.assign(state["ref_time"])
         self.episode_length.assign(state["episode_length"])
         self.step_counter.assign(state["step_counter"])
         if "theta" in state:
             self._theta.assign(state["theta"])
-        self.sim.refresh_kinematics()
-        self.sim.read_state()
+        self.sim.refresh_kinematics(self.state)
+        self.sim.read_state(self.state)
         self._evaluate_next()
         self._launch_observation(self.obs)
 

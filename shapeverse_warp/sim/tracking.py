@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from shapeverse_warp.body.skeleton import BODY_COUNT
-from shapeverse_warp.kernels import pd as pd_kernels
+from shapeverse_warp.sim.graph import FrameGraph
 from shapeverse_warp.sim.world import DEFAULT_GAINS, CharacterWorlds, ControlConfig, SimConfig
 
 
@@ -51,30 +51,33 @@ def track_reference(bodies, motion="walk", sim_cfg: SimConfig | None = None,
     clip = load_motion(motion) if isinstance(motion, str) else motion
     reference = ReferenceMotion(clip, bodies, device=device)
     ref_state = reference.allocate_state(n)
+    state, state_next, control = worlds.state(), worlds.state(), worlds.control()
 
     def load_reference(time):
         reference.evaluate(wp.full(n, time, dtype=float, device=device), ref_state)
-        # The env's own PD targets: local rotations, hinge angles, reference joint velocities.
-        wp.launch(pd_kernels.reference_targets_kernel, dim=(n, BODY_COUNT),
-                  inputs=[worlds.joint_type, worlds.joint_axis, ref_state.joint_q, ref_state.joint_ang_vel],
-                  outputs=[worlds.ref_joint_q, worlds.ref_joint_angle, worlds.ref_joint_vel], device=device)
-        worlds.action.zero_()
+        # The env's own PD targets: local rotations, hinge angles, reference joint velocities; no action.
+        worlds.set_reference(control, ref_state)
         ref = ref_state.numpy()
         coords = np.concatenate([ref["body_pos"][:, 0], ref["body_quat"][:, 0]], axis=1)
-        worlds.hold_coords.assign(coords.astype(np.float32))
+        control.hold_coords.assign(coords.astype(np.float32))
         return ref
 
+    def physics():
+        worlds.step(state, state_next, control)
+        state.assign(state_next)
+
     ref = load_reference(0.0)
-    worlds.set_state(wp.full(n, 1, dtype=int, device=device),
+    worlds.set_state(state, control, wp.full(n, 1, dtype=int, device=device),
                      wp.array(ref["body_pos"][:, 0].astype(np.float32), dtype=wp.vec3, device=device),
                      wp.zeros(n, dtype=wp.vec3, device=device), ref_state.joint_q,
                      wp.zeros((n, BODY_COUNT), dtype=wp.vec3, device=device))
-    worlds.set_root_hold(np.ones(n), worlds.hold_coords.numpy())
+    worlds.set_root_hold(control, np.ones(n), control.hold_coords.numpy())
+    graph = FrameGraph(device, enabled=worlds.cfg.use_graph and worlds.graph_supported())
     errors = []
     for frame in range(int(round(seconds * fps))):
         ref = load_reference((frame + 1) / fps)
-        worlds.step()
-        worlds.read_state()
+        graph.launch(physics)
+        worlds.read_state(state)
         errors.append(np.linalg.norm(worlds.body_pos.numpy() - ref["body_pos"], axis=-1))
-    worlds.set_root_hold(np.zeros(n))
+    worlds.set_root_hold(control, np.zeros(n))
     return np.stack(errors)

@@ -38,9 +38,10 @@ from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.kernels import sim_state
 from shapeverse_warp.maths import quat_z_to
 from shapeverse_warp.settings import DEFAULT_GAINS, JOINT_GROUP, ControlConfig, SimConfig
+from shapeverse_warp.sim.control import PDControl
 
-__all__ = ["CharacterWorlds", "ControlConfig", "DEFAULT_GAINS", "HELD_ROOT_ARMATURE", "JOINT_GROUP", "SimConfig",
-           "rest_overlap_pairs"]
+__all__ = ["CharacterWorlds", "ControlConfig", "DEFAULT_GAINS", "HELD_ROOT_ARMATURE", "JOINT_GROUP", "PDControl",
+           "SimConfig", "rest_overlap_pairs"]
 
 
 # Armature of a held root's six DOFs [kg and kg m^2]: ~100x the heaviest body's mass, so a walk's hip torques
@@ -99,23 +100,17 @@ def rest_overlap_pairs(bodies: BodyBatch, margin: float = 0.01) -> list[tuple[in
 class CharacterWorlds:
     """N Newton worlds, one character each, driven by the PD torque kernel.
 
+    The model and the solver live here; the simulation state and the control belong to the caller (Newton's
+    shape): ``state_0, state_1 = worlds.state(), worlds.state()``, ``control = worlds.control()``, then per
+    frame ``worlds.set_reference(control, ref_state)`` and ``worlds.step(state_0, state_1, control)``.
+    Nothing here keeps a state between calls or captures a graph; a caller that wants one captures its own
+    frame (``sim.graph.FrameGraph``).
+
     Attributes:
         world_count: number of worlds N.
         body_count: bodies per character B (22).
-        model, solver, control: the Newton objects.
-        state: current ``newton.State`` (the loop swaps two states; always read this attribute).
+        model, solver: the Newton objects.
         joint_type, joint_types_np: per-body joint type as simulated (Warp int array and NumPy copy, (B,)).
-        ref_joint_q: PD reference local rotations (x, y, z, w), shape (N, B) — written by the env.
-        ref_joint_angle: PD reference hinge angles [rad], shape (N, B).
-        ref_joint_vel: reference joint angular velocities the damping tracks [rad/s] (parent frame; hinges
-            use the axis component as x), shape (N, B); zeros (the default) damp toward rest.
-        action: PD target offsets [rad] (axis-angle for ball joints, x component for hinges), (N, B).
-        torque: last substep's joint torques [N m] (ball: parent frame; hinge: x component), (N, B).
-        feedforward: torques added to the PD inside the torque limit [N m] (same frames), (N, B); the
-            gravity compensation of the current substep when ``ControlConfig.gravity_compensation``, else zero.
-        kp, kd, torque_limit: per-world gains, shape (N, B).
-        hold_mask: worlds whose root is pinned at ``hold_coords`` (N,) int; hold_coords (N, 7). Set both
-            with :meth:`set_root_hold`, which also makes the held roots kinematic in the solver.
         body_pos, body_quat, body_lin_vel, body_ang_vel, local_q, local_ang_vel: canonical state
             written by :meth:`read_state`, shape (N, B); see kernels/sim_state.py for meanings and units.
     """
@@ -155,13 +150,7 @@ class CharacterWorlds:
         self._allocate()
         self.set_bodies(bodies, base_subtree_mass=base_subtree_mass, notify=False)
         self._root_armature = self.model.joint_armature.numpy().reshape(self.world_count, self.dof_count)[:, :6].copy()
-        self.state = self.model.state()
-        self._state_next = self.model.state()
-        self.control = self.model.control()
-        self.control.joint_f.zero_()
         self.solver = self._make_solver()
-        newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state)
-        self._graph = None
 
     # ------------------------------------------------------------------ building
 
@@ -237,18 +226,6 @@ class CharacterWorlds:
 
     def _allocate(self):
         n, bc, dev = self.world_count, self.body_count, self.device
-        self.kp = wp.zeros((n, bc), dtype=float, device=dev)
-        self.kd = wp.zeros((n, bc), dtype=float, device=dev)
-        self.torque_limit = wp.zeros((n, bc), dtype=float, device=dev)
-        self.ref_joint_q = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, bc, 1)), dtype=wp.quat, device=dev)
-        self.ref_joint_angle = wp.zeros((n, bc), dtype=float, device=dev)
-        self.ref_joint_vel = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
-        self.action = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
-        # The previous frame's PD reference (interpolated from within a frame); invalid after a reset.
-        self._prev_joint_q = wp.clone(self.ref_joint_q)
-        self._prev_joint_angle = wp.zeros((n, bc), dtype=float, device=dev)
-        self._prev_joint_vel = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
-        self._prev_valid = wp.zeros(n, dtype=int, device=dev)
         lower, upper = joint_limits(self.cfg.revolute_as_spherical)
         if not self.control_cfg.clamp_targets_to_limits:
             lower, upper = np.full_like(lower, -1.0e6), np.full_like(upper, 1.0e6)
@@ -259,10 +236,6 @@ class CharacterWorlds:
         self._subtree = wp.array(subtree.astype(np.int32), dtype=int, device=dev)
         self._parents = wp.array(np.maximum(BODY_PARENTS, 0).astype(np.int32), dtype=int, device=dev)
         self._body_mass = wp.zeros((n, bc), dtype=float, device=dev)
-        self.feedforward = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
-        self.torque = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
-        self.hold_mask = wp.zeros(n, dtype=int, device=dev)
-        self.hold_coords = wp.zeros((n, 7), dtype=float, device=dev)
         self.body_com = wp.zeros((n, bc), dtype=wp.vec3, device=dev)
         self.root_com = wp.zeros(n, dtype=wp.vec3, device=dev)
         for name in ("body_pos", "body_lin_vel", "body_ang_vel", "local_ang_vel"):
@@ -289,7 +262,8 @@ class CharacterWorlds:
 
     # ------------------------------------------------------------------ per-world parameters
 
-    def set_bodies(self, bodies: BodyBatch, base_subtree_mass: np.ndarray | None = None, notify: bool = True):
+    def set_bodies(self, bodies: BodyBatch, base_subtree_mass: np.ndarray | None = None, notify: bool = True,
+                   control: PDControl | None = None):
         """Write every world's sizes, masses, inertias, joint positions and gains in place.
 
         Args:
@@ -297,6 +271,8 @@ class CharacterWorlds:
             base_subtree_mass: m_J of the base body [kg], shape (B,); gains scale by m_J / this. Defaults
                 to the batch mean.
             notify: tell the solver (False only during construction, before the solver exists).
+            control: a control whose gains are rewritten for the new bodies (controls made later by
+                :meth:`control` get them anyway). A caller's captured frame must be captured again.
         """
         if bodies.count != self.world_count:
             raise ValueError(f"set_bodies: {bodies.count} bodies for {self.world_count} worlds")
@@ -345,9 +321,9 @@ class CharacterWorlds:
             if group is None:
                 continue
             kp[:, i], kd[:, i], limit[:, i] = (np.array(gains[group]) * ratio[:, i : i + 1]).T
-        self.kp.assign(kp.astype(np.float32))
-        self.kd.assign(kd.astype(np.float32))
-        self.torque_limit.assign(limit.astype(np.float32))
+        self._gains = (kp.astype(np.float32), kd.astype(np.float32), limit.astype(np.float32))
+        if control is not None:
+            self._write_gains(control)
         # Implicit damping: the solver's joint damping carries the kd term.
         damping = np.zeros((n, self.dof_count))
         if self.control_cfg.damping_in_solver:
@@ -369,9 +345,42 @@ class CharacterWorlds:
                 flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_PROPERTIES | flags.SHAPE_PROPERTIES
                 | flags.JOINT_DOF_PROPERTIES
             )
-            self._graph = None
 
-    def set_root_hold(self, world_mask, hold_coords=None):
+    def _write_gains(self, control: PDControl):
+        kp, kd, limit = self._gains
+        control.kp.assign(kp)
+        control.kd.assign(kd)
+        control.torque_limit.assign(limit)
+
+    # ------------------------------------------------------------------ state and control
+
+    def state(self):
+        """A new ``newton.State`` of every world: each body's rest T-pose at its own pelvis height (or the
+        model's joint coordinates as last written), body poses evaluated."""
+        state = self.model.state()
+        self._newton.eval_fk(self.model, state.joint_q, state.joint_qd, state)
+        return state
+
+    def control(self) -> PDControl:
+        """A new :class:`PDControl`: identity targets, zero action, no root held, the current bodies' gains."""
+        control = PDControl(self.world_count, self.body_count, self.model.control(), device=self.device)
+        self._write_gains(control)
+        return control
+
+    def set_reference(self, control: PDControl, ref_state) -> None:
+        """Fill the control's frame-end PD targets from a reference state (no host round trip).
+
+        Args:
+            control: the control to write (``target_joint_q``, ``target_joint_angle``, ``target_joint_vel``).
+            ref_state: reference at the frame's end (``motion.retarget.ReferenceState`` or anything with
+                ``joint_q`` (N, B) quat and ``joint_ang_vel`` (N, B) vec3 [rad/s], parent frame).
+        """
+        wp.launch(pd_kernels.reference_targets_kernel, dim=(self.world_count, self.body_count),
+                  inputs=[self.joint_type, self.joint_axis, ref_state.joint_q, ref_state.joint_ang_vel],
+                  outputs=[control.target_joint_q, control.target_joint_angle, control.target_joint_vel],
+                  device=self.device)
+
+    def set_root_hold(self, control: PDControl, world_mask, hold_coords=None):
         """Pin (or release) the roots of the masked worlds; host-side, call between frames.
 
         A held root is switched to a kinematic body in the solver (a weld to the world, re-centred on the
@@ -384,15 +393,19 @@ class CharacterWorlds:
         kinematic root where it was pushed, hiding that), and the spine, lagging behind the rocking pelvis,
         drifts 10–15° off its target (docs/SIM.md).
 
+        The solver side (kinematic roots, armature) belongs to the model, so one control per worlds should
+        hold roots at a time. A caller's captured frame must be captured again (the solver was notified).
+
         Args:
+            control: the control whose ``hold_mask`` / ``hold_coords`` are written.
             world_mask: (N,) nonzero for worlds whose root is held (others are released).
-            hold_coords: optional (N, 7) root coordinates (position [m], quaternion x, y, z, w); the
-                ``hold_coords`` array may also be rewritten later (e.g. per frame) without calling this.
+            hold_coords: optional (N, 7) root coordinates (position [m], quaternion x, y, z, w); the control's
+                ``hold_coords`` may also be rewritten later (e.g. per frame) without calling this.
         """
         mask = np.asarray(world_mask).astype(np.int32).reshape(self.world_count)
         if hold_coords is not None:
-            self.hold_coords.assign(np.asarray(hold_coords, dtype=np.float32).reshape(self.world_count, 7))
-        self.hold_mask.assign(mask)
+            control.hold_coords.assign(np.asarray(hold_coords, dtype=np.float32).reshape(self.world_count, 7))
+        control.hold_mask.assign(mask)
         armature = self.model.joint_armature.numpy().reshape(self.world_count, self.dof_count)
         armature[:, :6] = np.where(mask[:, None] != 0, HELD_ROOT_ARMATURE, self._root_armature)
         self.model.joint_armature.assign(armature.reshape(-1))
@@ -403,15 +416,16 @@ class CharacterWorlds:
         self.model.body_flags.assign(flags)
         self.solver.notify_model_changed(self._newton.ModelFlags.BODY_PROPERTIES
                                          | self._newton.ModelFlags.JOINT_DOF_PROPERTIES)
-        self._graph = None
 
     # ------------------------------------------------------------------ state I/O
 
-    def set_state(self, world_mask: wp.array, root_pos: wp.array, root_lin_vel: wp.array, local_q: wp.array,
-                  local_ang_vel: wp.array):
+    def set_state(self, state, control: PDControl, world_mask: wp.array, root_pos: wp.array, root_lin_vel: wp.array,
+                  local_q: wp.array, local_ang_vel: wp.array):
         """Set the state of masked worlds from the canonical state (no host round trip).
 
         Args:
+            state: the ``newton.State`` written (joint coordinates, then body poses by FK).
+            control: its previous targets are forgotten for the masked worlds (a new episode starts there).
             world_mask: (N,) int, nonzero for worlds to write.
             root_pos: pelvis joint position [m], (N,) vec3.
             root_lin_vel: pelvis joint (frame origin) velocity [m/s], (N,) vec3.
@@ -423,21 +437,19 @@ class CharacterWorlds:
             dim=(self.world_count, self.body_count),
             inputs=[self.joint_type, self.joint_axis, self.coord_start, self.dof_start, self.coord_count,
                     self.dof_count, self.root_com, world_mask, root_pos, root_lin_vel, local_q, local_ang_vel],
-            outputs=[self.state.joint_q, self.state.joint_qd],
+            outputs=[state.joint_q, state.joint_qd],
             device=self.device,
         )
-        wp.launch(pd_kernels.invalidate_reference_kernel, dim=self.world_count, inputs=[world_mask],
-                  outputs=[self._prev_valid], device=self.device)
-        self._newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
+        control.forget_previous(world_mask)
+        self._newton.eval_fk(self.model, state.joint_q, state.joint_qd, state)
 
-    def read_state(self):
-        """Fill the canonical state arrays (body_pos, body_quat, ..., local_ang_vel) from the engine."""
+    def read_state(self, state):
+        """Fill the canonical state arrays (body_pos, body_quat, ..., local_ang_vel) from ``state``."""
         wp.launch(
             sim_state.get_body_state_kernel,
             dim=(self.world_count, self.body_count),
             inputs=[self.joint_type, self.joint_axis, self.coord_start, self.dof_start, self.coord_count,
-                    self.dof_count, self.body_com, self.state.body_q, self.state.body_qd, self.state.joint_q,
-                    self.state.joint_qd],
+                    self.dof_count, self.body_com, state.body_q, state.body_qd, state.joint_q, state.joint_qd],
             outputs=[self.body_pos, self.body_quat, self.body_lin_vel, self.body_ang_vel, self.local_q,
                      self.local_ang_vel],
             device=self.device,
@@ -445,65 +457,58 @@ class CharacterWorlds:
 
     # ------------------------------------------------------------------ stepping
 
-    def _pd(self, substep: int):
+    def _pd(self, substep: int, state, control: PDControl):
         # Substep k acts until (k + 1)·dt into the frame; the reference given is the frame's end.
         blend = (substep + 1) / self.cfg.substeps if self.control_cfg.interpolate_reference else 1.0
         if self.control_cfg.gravity_compensation:
             wp.launch(pd_kernels.gravity_compensation_kernel, dim=(self.world_count, self.body_count),
                       inputs=[self.joint_type, self.joint_axis, self._parents, self._subtree, self._body_mass,
-                              self.body_com, wp.vec3(*self.gravity), self.state.body_q],
-                      outputs=[self.feedforward], device=self.device)
+                              self.body_com, wp.vec3(*self.gravity), state.body_q],
+                      outputs=[control.feedforward], device=self.device)
         wp.launch(
             pd_kernels.pd_torque_kernel,
             dim=(self.world_count, self.body_count),
             inputs=[self.joint_type, self.coord_start, self.dof_start, self.coord_count, self.dof_count,
-                    self.kp, self.kd, self.torque_limit, int(self.control_cfg.damping_in_solver),
-                    self.state.joint_q, self.state.joint_qd, self.ref_joint_q, self.ref_joint_angle,
-                    self.ref_joint_vel, self._prev_joint_q, self._prev_joint_angle, self._prev_joint_vel,
-                    self._prev_valid, float(blend), float(self.frame_dt), self._limit_lower, self._limit_upper,
-                    self.feedforward, self.action],
-            outputs=[self.control.joint_f, self.torque],
+                    control.kp, control.kd, control.torque_limit, int(self.control_cfg.damping_in_solver),
+                    state.joint_q, state.joint_qd, control.target_joint_q, control.target_joint_angle,
+                    control.target_joint_vel, control.prev_joint_q, control.prev_joint_angle, control.prev_joint_vel,
+                    control.prev_valid, float(blend), float(self.frame_dt), self._limit_lower, self._limit_upper,
+                    control.feedforward, control.action],
+            outputs=[control.engine.joint_f, control.torque],
             device=self.device,
         )
 
-    def launch_substeps(self):
-        """Launch one policy frame's substeps (PD, solver step, root hold); capturable in a graph."""
+    def step(self, state_in, state_out, control: PDControl):
+        """Advance one policy frame: ``substeps`` × (PD, solver step, root hold), then the targets hand-over.
+
+        Keeps nothing between calls and launches only (no host sync, no allocation), so a caller can capture
+        it in a graph. ``state_in`` is read and left as it was; the frame's result is in ``state_out``
+        (substep 0 steps ``state_in`` into ``state_out``, the others step ``state_out`` in place: MuJoCo-Warp
+        reads a step's input coordinates into its own data before it writes the output). ``control``'s
+        ``torque`` and ``feedforward`` are written, and at the end its frame-end targets become its
+        previous ones.
+        """
+        source = state_in
         for substep in range(self.cfg.substeps):
-            self._pd(substep)
-            self.solver.step(self.state, self._state_next, self.control, None, self.sim_dt)
-            self.state, self._state_next = self._state_next, self.state
+            self._pd(substep, source, control)
+            self.solver.step(source, state_out, control.engine, None, self.sim_dt)
+            source = state_out
             wp.launch(
                 sim_state.hold_root_kernel,
                 dim=self.world_count,
-                inputs=[self.coord_count, self.dof_count, self.hold_mask, self.hold_coords],
-                outputs=[self.state.joint_q, self.state.joint_qd],
+                inputs=[self.coord_count, self.dof_count, control.hold_mask, control.hold_coords],
+                outputs=[state_out.joint_q, state_out.joint_qd],
                 device=self.device,
             )
-        wp.launch(pd_kernels.advance_reference_kernel, dim=(self.world_count, self.body_count),
-                  inputs=[self.ref_joint_q, self.ref_joint_angle, self.ref_joint_vel],
-                  outputs=[self._prev_joint_q, self._prev_joint_angle, self._prev_joint_vel, self._prev_valid],
-                  device=self.device)
+        control.advance()
 
-    def step(self):
-        """Advance one policy frame (``substeps`` physics steps with PD every substep)."""
-        # An even number of swaps returns the same State objects to the same names, so a captured graph
-        # (which records array addresses) stays valid across replays.
-        if self.cfg.use_graph and self.cfg.substeps % 2 == 0 and self._graph_supported():
-            if self._graph is None:
-                with wp.ScopedCapture(device=self.device) as capture:
-                    self.launch_substeps()
-                self._graph = capture.graph
-            wp.capture_launch(self._graph)
-        else:
-            self.launch_substeps()
-
-    def _graph_supported(self) -> bool:
-        # MuJoCo C runs on the host outside Warp: nothing to capture.
+    def graph_supported(self) -> bool:
+        """Whether a frame can be captured in a Warp graph (MuJoCo C runs on the host, outside Warp)."""
         return self.cfg.solver != "mujoco_c"
 
-    def refresh_kinematics(self):
-        """Recompute body poses and velocities from the current joint coordinates (after writing them)."""
-        self._newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
+    def refresh_kinematics(self, state):
+        """Recompute ``state``'s body poses and velocities from its joint coordinates (after writing them)."""
+        self._newton.eval_fk(self.model, state.joint_q, state.joint_qd, state)
 
     # ------------------------------------------------------------------ read-back for checks
 
