@@ -30,6 +30,7 @@ def test_main_job_on_the_cpu_fine_tunes_the_shipped_policy_and_still_walks(tmp_p
     result = subprocess.run(
         [sys.executable, "train.py", "+experiment=large_bmi", "train.device=cpu", "train.max_iterations=8",
          "train.save_interval=1", "train.keep_checkpoints=3", "train.progress_bar=false", "export.seconds=3",
+         "export.start_phases=2",
          "export.usd=false", "export.preview=false", f"hydra.run.dir={run_dir}"],
         cwd=ROOT, capture_output=True, text=True, timeout=900,
     )

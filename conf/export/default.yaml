@@ -6,9 +6,9 @@ usd_path: rollout.usdc
 preview: true
 report: true
 seconds: 6.0
-# Success over several starts: clip time 0 plus this many seeded random phases per body (8 on CUDA; 2 on
-# the CPU, where every extra rollout costs as much as the first).
-start_phases: ${sv.by_device:${train.device},8,2}
+# Success over several starts: clip time 0 plus this many seeded random phases per body, all in one batch
+# (five bodies x 9 starts x 6 s: 50 s on a 2-core CPU, measured).
+start_phases: 8
 phase_seed: 0
 # θ of every body: null = each body's shape θ (reward.theta_scale · ‖Δβ‖), or a value in [0, 1].
 theta: null
