@@ -13,7 +13,7 @@ retargeting kernel) on the simulation device; torch sees zero-copy views of the 
    observation (before reset, for time-out bootstrapping); invalid envs' reward and final observation
    zeroed;
 9. reset of done envs at a random clip phase (reference state initialization), state written;
-10. reference at the next frame again (it changed only for the reset envs) -> observation.
+10. reference at the next frame for the reset envs only (the others keep step 8's) -> observation.
 """
 
 from __future__ import annotations
@@ -245,11 +245,11 @@ class ImitationEnv:
             wp.launch(ki.theta_observation_kernel, dim=self.num_envs, inputs=[self._theta, self.num_obs - 1],
                       outputs=[out], device=self.wp_device)
 
-    def _evaluate_next(self):
-        """Reference at the next frame (clip time + dt) into ``ref_next``."""
+    def _evaluate_next(self, mask=None):
+        """Reference at the next frame (clip time + dt) into ``ref_next`` (only the envs of ``mask``)."""
         wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[self.frame_dt, self.ref_time],
                   outputs=[self._next_time], device=self.wp_device)
-        self.reference.evaluate(self._next_time, self.ref_next)
+        self.reference.evaluate(self._next_time, self.ref_next, mask)
 
     def _launch_reset(self, mask):
         """Reset masked envs at a new phase: reference state initialization, masked, on device."""
@@ -311,7 +311,8 @@ class ImitationEnv:
         wp.launch(ki.count_step_kernel, dim=1, inputs=[self.step_counter], device=dev)
         self._launch_reset(self.done)
         self.sim.read_state(self.state)
-        self._evaluate_next()
+        # Envs that did not reset keep the reference just evaluated for the final observation.
+        self._evaluate_next(self.done)
         self._launch_observation(self.obs)
 
     # ------------------------------------------------------------------ VecEnv
