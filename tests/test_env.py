@@ -180,3 +180,22 @@ def test_mixed_presets_1000_frames_without_nan():
         assert np.isfinite(env.state.joint_q.numpy()).all()
         assert done_count > 0  # the episodes did end and restart along the way
         assert float(extras["log"]["termination/invalid"]) == 0.0
+
+
+def test_post_reset_refresh_of_reset_envs_only_gives_the_full_observation():
+    """The step evaluates the reference of every env once and, after resets, of the reset envs only: the
+    observation must equal one built from a fresh evaluation of every env, while envs reset at different
+    steps (large random actions make them fall one by one)."""
+    env = make_env(["base", "large_2"], "walk", EnvConfig(num_envs=4, max_episode_length=1000), device="cpu")
+    env.reset()
+    generator = torch.Generator().manual_seed(0)
+    partial = 0
+    for _ in range(60):
+        _, _, dones, _ = env.step(3.0 * torch.randn(4, env.num_actions, generator=generator))
+        partial += int(0 < int(dones.sum()) < env.num_envs)
+        got = env.obs.numpy().copy()
+        env._evaluate_next()  # every env
+        full = wp.zeros_like(env.obs)
+        env._launch_observation(full)
+        np.testing.assert_array_equal(got, full.numpy())
+    assert partial >= 2  # the case the mask exists for happened
