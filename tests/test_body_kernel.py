@@ -79,15 +79,7 @@ def test_subtree_mass_is_mass_below_each_joint(rng):
     mass = out["mass"]
     subtree = BodyBatch(betas=np.zeros((3, 2)), gender=["male"] * 3, **out).subtree_mass
     # Direct definition: sum over every body whose ancestor chain contains b.
-    for b in range(BODY_COUNT):
-        members = []
-        for c in range(BODY_COUNT):
-            k = c
-            while k >= 0 and k != b:
-                k = SKELETON[k].parent
-            if k == b:
-                members.append(c)
-        np.testing.assert_allclose(subtree[:, b], mass[:, members].sum(1), rtol=1e-12)
+    np.testing.assert_allclose(subtree, _subtree_by_definition(mass), rtol=1e-12)
     np.testing.assert_allclose(subtree[:, 0], mass.sum(1), rtol=1e-12)
 
 
