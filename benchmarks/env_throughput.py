@@ -15,15 +15,26 @@ to ``benchmarks/results/<date>-<device>.jsonl``.
     python benchmarks/env_throughput.py                         # CPU: 4 and 16 envs
     python benchmarks/env_throughput.py --device cuda:0         # 1024, 4096, 8192 envs
     python benchmarks/env_throughput.py --device cuda:0 --envs 4096 --populations presets --frames 300
+    python benchmarks/env_throughput.py --device cuda:0 --envs 8192 --populations presets \
+        --variants all_pairs default substeps2 --anchor --profile
+
+``--variants`` runs physics settings side by side (``VARIANTS``: each spells out what it changes from
+``SimConfig``); every record also has the contacts and constraint rows per world seen over 20 frames of the
+env, and with ``--profile`` (CUDA) a per-kernel breakdown of 5 uncaptured env steps (Warp's ScopedTimer with
+CUDA events): the 12 costliest kernels and the share of collision, constraint solver, the rest of the engine
+and ours, grouped by kernel name. ``--anchor`` adds Newton's nv_humanoid (raw, same substeps) per env count.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import logging
+import os
 import platform
+import subprocess
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -46,6 +57,30 @@ solver's cost does not depend on how many are distinct; building thousands of di
 setup time."""
 
 _rest_overlap_pairs = sim_world.rest_overlap_pairs
+
+VARIANTS = {
+    "default": {},
+    "all_pairs": {"self_collision_pairs": "all"},
+    "all_pairs_sized": {"self_collision_pairs": "all", "nconmax": 64, "njmax": 128},
+    "limbs_large": {"self_collision_pairs": "limbs", "nconmax": 192, "njmax": 768},
+    "iter5": {"iterations": 5, "ls_iterations": 3},
+    "sparse": {"jacobian": "sparse"},
+    "cg": {"constraint_solver": "cg", "iterations": 50},
+    "substeps2": {"substeps": 2},
+    "all_pairs_substeps2": {"self_collision_pairs": "all", "substeps": 2},
+}
+"""Physics settings, each as its change from ``SimConfig`` (default: limbs pairs, capacity 64 / 128 per world;
+``all_pairs`` is the earlier default, every non-adjacent pair with capacity 192 / 768)."""
+
+# Kernel-name fragments of each group of the per-kernel breakdown (first match wins; the rest is "engine").
+KERNEL_GROUPS = (
+    ("ours", ("shapeverse", "pd_torque", "observation", "imitation", "reward", "reset", "termination",
+              "reference", "scatter_action", "theta", "canonical", "sim_state", "gravity_comp", "advance_ref")),
+    ("collision", ("collision", "broadphase", "narrowphase", "nxn", "sap", "primitive", "capsule", "plane",
+                   "ccd", "contact", "gjk", "epa", "box", "sphere")),
+    ("solver", ("solver", "linesearch", "cholesky", "efc", "constraint", "hessian", "_grad", "search", "_cg",
+                "newton", "jaref", "qfrc_constraint", "update_gradient", "_mv", "mul_m")),
+)
 
 
 def _rest_overlap_pairs_unique(bodies, margin: float = 0.01):
@@ -82,6 +117,17 @@ def _versions() -> dict:
     return out
 
 
+def _commit() -> str:
+    """The commit measured: $SHAPEVERSE_COMMIT (a tree without .git), else git's short hash."""
+    if os.environ.get("SHAPEVERSE_COMMIT"):
+        return os.environ["SHAPEVERSE_COMMIT"]
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).resolve().parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def _timed(device, fn, frames: int) -> float:
     wp.synchronize_device(device)
     start = time.perf_counter()
@@ -91,8 +137,57 @@ def _timed(device, fn, frames: int) -> float:
     return time.perf_counter() - start
 
 
+def kernel_group(name: str) -> str:
+    lowered = name.lower()
+    for group, fragments in KERNEL_GROUPS:
+        if any(fragment in lowered for fragment in fragments):
+            return group
+    return "engine"
+
+
+def profile_env(env, step, frames: int = 5) -> dict:
+    """Per-kernel GPU time of ``frames`` uncaptured env steps: the 12 costliest kernels and each group's share."""
+    graph_enabled = env._graph.enabled
+    env._graph.enabled = False
+    try:
+        step(0)  # uncaptured launches may build modules on first use
+        wp.synchronize_device(env.wp_device)
+        with wp.ScopedTimer("env step", print=False, synchronize=True, cuda_filter=wp.TIMING_KERNEL) as timer:
+            for i in range(frames):
+                step(i)
+    finally:
+        env._graph.enabled = graph_enabled
+    per_kernel: dict[str, float] = {}
+    for result in timer.timing_results:
+        per_kernel[result.name] = per_kernel.get(result.name, 0.0) + result.elapsed / frames
+    total = sum(per_kernel.values())
+    groups: dict[str, float] = {}
+    for name, ms in per_kernel.items():
+        groups[kernel_group(name)] = groups.get(kernel_group(name), 0.0) + ms
+    top = sorted(per_kernel.items(), key=lambda item: -item[1])[:12]
+    return {"kernel_ms_per_step": round(total, 4),
+            "kernel_share": {group: round(ms / total, 4) for group, ms in sorted(groups.items())} if total else {},
+            "top_kernels_ms": {name[:80]: round(ms, 4) for name, ms in top}}
+
+
+def contact_counts(env, step, frames: int = 20) -> dict:
+    """Contacts and constraint rows per world over ``frames`` env steps (read back after each)."""
+    data = getattr(env.sim.solver, "mjw_data", None)
+    if data is None:
+        return {}
+    contacts, rows = [], []
+    for i in range(frames):
+        step(i)
+        contacts.append(int(data.nacon.numpy()[0]) / env.num_envs)
+        rows.append(data.nefc.numpy())
+    rows = np.concatenate(rows)
+    return {"contacts_per_world": round(float(np.mean(contacts)), 2), "contacts_per_world_max_frame":
+            round(float(np.max(contacts)), 2), "constraint_rows_per_world": round(float(rows.mean()), 2),
+            "constraint_rows_per_world_max": int(rows.max()), "naconmax": int(data.naconmax), "njmax": int(data.njmax)}
+
+
 def bench_env(specs, env_count, device, sim_cfg: SimConfig, warmup: int, frames: int,
-              seed: int) -> tuple[float, bool, dict]:
+              seed: int, profile: bool = False) -> tuple[float, bool, dict]:
     """Full env-steps/s of ``ImitationEnv.step`` with random small actions; (steps/s, sane, details)."""
     n = env_count
     env = make_env(specs, "walk", EnvConfig(num_envs=n, seed=seed), sim_cfg=sim_cfg, device=device)
@@ -105,9 +200,14 @@ def bench_env(specs, env_count, device, sim_cfg: SimConfig, warmup: int, frames:
         dones += int(done.sum())
     sane = bool(torch.isfinite(obs).all() and torch.isfinite(rewards).all()
                 and np.isfinite(env.sim.body_pos.numpy()).all() and (env.sim.body_pos.numpy()[:, 0, 2] > 0.0).all())
-    elapsed = _timed(env.wp_device, lambda i: env.step(bank[i % len(bank)]), frames)
+    def step(i):
+        env.step(bank[i % len(bank)])
+
+    elapsed = _timed(env.wp_device, step, frames)
     details = {"warmup_dones": dones, "env_step_ms": 1e3 * elapsed / frames, "num_obs": env.num_obs,
-               "num_actions": env.num_actions}
+               "num_actions": env.num_actions, **contact_counts(env, step)}
+    if profile and env.wp_device.is_cuda:
+        details.update(profile_env(env, step))
     return n * frames / elapsed, sane, details
 
 
@@ -147,7 +247,11 @@ def main(argv=None) -> int:
     parser.add_argument("--populations", nargs="+", default=["presets", "random"], choices=["presets", "random"])
     parser.add_argument("--frames", type=int, default=None, help="timed frames (default: 200 CUDA, 20 CPU)")
     parser.add_argument("--warmup", type=int, default=None, help="untimed frames first (default: 20 CUDA, 5 CPU)")
-    parser.add_argument("--substeps", type=int, default=SimConfig.substeps)
+    parser.add_argument("--substeps", type=int, default=SimConfig.substeps, help="substeps of the default variant")
+    parser.add_argument("--variants", nargs="+", default=["default"], choices=list(VARIANTS),
+                        help="physics settings to run side by side (see VARIANTS)")
+    parser.add_argument("--anchor", action="store_true", help="also time Newton's nv_humanoid per env count")
+    parser.add_argument("--profile", action="store_true", help="per-kernel breakdown of the env step (CUDA)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-save", action="store_true", help="print only, do not append to results/")
     args = parser.parse_args(argv)
@@ -159,33 +263,54 @@ def main(argv=None) -> int:
     envs = args.envs or ([1024, 4096, 8192] if cuda else [4, 16])
     frames = args.frames or (200 if cuda else 20)
     warmup = args.warmup or (20 if cuda else 5)
-    sim_cfg = SimConfig(substeps=args.substeps)
     sim_world.rest_overlap_pairs = _rest_overlap_pairs_unique  # setup only; identical result
     versions = _versions()
     device_name = device.name if cuda else platform.processor() or "cpu"
-    alias = "cuda" if cuda else "cpu"
+    alias = str(device).replace(":", "")
+    commit = _commit()
     lines = []
-    for kind in args.populations:
-        for n in envs:
+
+    def emit(record):
+        line = json.dumps(record)
+        print(line, flush=True)
+        lines.append(line)
+
+    for n in envs:
+        if args.anchor:
+            from sim_throughput import bench_nv_humanoid  # same directory: the runner puts it on sys.path
+
+            anchor = bench_nv_humanoid(n, device, frames, 3, args.substeps)
+            emit({"benchmark": "nv_humanoid_mujoco_warp", "device": str(device), "device_name": device_name,
+                  "commit": commit, "envs": n, "substeps": args.substeps, **anchor, "versions": versions,
+                  "date": datetime.date.today().isoformat()})
+        for kind in args.populations:
             specs = population(kind, n, args.seed)
-            t0 = time.perf_counter()
-            raw, raw_sane, raw_details = bench_raw(tile_bodies(specs, n), device, sim_cfg, warmup, frames, args.seed)
-            full, env_sane, env_details = bench_env(specs, n, device, sim_cfg, warmup, frames, args.seed)
-            record = {
-                "benchmark": "env_throughput", "device": str(device), "device_name": device_name,
-                "population": kind, "distinct_bodies": min(n, len(specs)),
-                "envs": n, "substeps": sim_cfg.substeps, "fps": sim_cfg.fps, "frames": frames, "warmup": warmup,
-                "env_steps_per_s": round(full, 2), "raw_env_steps_per_s": round(raw, 2),
-                "ratio": round(full / raw, 4), "sane": env_sane and raw_sane, "env_sane": env_sane,
-                "raw_sane": raw_sane, **env_details, **raw_details,
-                "wall_s": round(time.perf_counter() - t0, 1), "versions": versions,
-                "date": datetime.date.today().isoformat(),
-            }
-            line = json.dumps(record)
-            print(line, flush=True)
-            lines.append(line)
-            if cuda:
-                torch.cuda.empty_cache()
+            for variant in args.variants:
+                overrides = {"substeps": args.substeps, **VARIANTS[variant]}  # a variant's own substeps win
+                sim_cfg = dataclasses.replace(SimConfig(), **overrides)
+                t0 = time.perf_counter()
+                try:
+                    raw, raw_sane, raw_details = bench_raw(tile_bodies(specs, n), device, sim_cfg, warmup, frames,
+                                                           args.seed)
+                    full, env_sane, env_details = bench_env(specs, n, device, sim_cfg, warmup, frames, args.seed,
+                                                            profile=args.profile)
+                except Exception as exc:  # one failing variant must not cost the others of a GPU run
+                    emit({"benchmark": "env_throughput", "variant": variant, "envs": n, "population": kind,
+                          "error": f"{type(exc).__name__}: {exc}"[:500], "commit": commit})
+                    continue
+                emit({
+                    "benchmark": "env_throughput", "variant": variant, "settings": overrides,
+                    "device": str(device), "device_name": device_name, "commit": commit,
+                    "population": kind, "distinct_bodies": min(n, len(specs)),
+                    "envs": n, "substeps": sim_cfg.substeps, "fps": sim_cfg.fps, "frames": frames, "warmup": warmup,
+                    "env_steps_per_s": round(full, 2), "raw_env_steps_per_s": round(raw, 2),
+                    "ratio": round(full / raw, 4), "sane": env_sane and raw_sane, "env_sane": env_sane,
+                    "raw_sane": raw_sane, **env_details, **raw_details,
+                    "wall_s": round(time.perf_counter() - t0, 1), "versions": versions,
+                    "date": datetime.date.today().isoformat(),
+                })
+                if cuda:
+                    torch.cuda.empty_cache()
     if not args.no_save:
         RESULTS.mkdir(parents=True, exist_ok=True)
         out = RESULTS / f"{datetime.date.today().isoformat()}-{alias}.jsonl"

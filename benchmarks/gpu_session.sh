@@ -2,12 +2,16 @@
 # Every GPU step of a session in one call, on a machine prepared as ../shared/GPU.md describes (wheels
 # staged into /tmp/site, /tmp/wh/env.sh written). Logs and result lines go to $OUT (or ./gpu-out).
 #
-#   bash benchmarks/gpu_session.sh [tests|bench|settings|envbench|ttq|theta|theta_eval|all]   (default: all = tests + bench)
+#   bash benchmarks/gpu_session.sh [tests|bench|settings|envbench|levers|learner|ttq|theta|theta_eval|all]
+#   (default: all = tests + bench)
 #
 # One mode per device call (each stays under the 10-minute limit of a call): tests (CUDA kernel tests), bench
 # (β → capsules, retarget FK, raw physics with the nv_humanoid anchor), settings (tracking cost vs speed of
 # physics settings at 8192 worlds), envbench (full env step vs raw, PPO samples/s), ttq (time-to-quality of
-# the population from scratch, resumes across calls), theta (θ-conditioned training from the shipped policy,
+# the population from scratch, resumes across calls), levers (physics settings side by side at 8192 envs: env
+# step, raw physics, contacts, per-kernel breakdown, the nv_humanoid anchor; plus an earlier commit's env step
+# when its export is carried in .whl/before), learner (PPO samples/s per learner setting at 8192 envs, and the
+# earlier commit's), theta (θ-conditioned training from the shipped policy,
 # the policy returned in $OUT), theta_eval (that policy on 50 unseen random bodies; needs theta first).
 #
 # Notes for that machine: it has no package index, and an editable install through its own setuptools does
@@ -27,7 +31,8 @@ ln -sfn ../kernels shapeverse_warp/kernels
 if compgen -G ".whl/antlr/antlr4_python3_runtime-4.9.3*.whl" > /dev/null; then
   pip install -q --no-deps --upgrade --target /tmp/site .whl/antlr/antlr4_python3_runtime-4.9.3*.whl
 fi
-export PYTHONPATH=$PWD:${PYTHONPATH:-}
+site_path=${PYTHONPATH:-}
+export PYTHONPATH=$PWD:$site_path
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$out/gpu.txt"
 python -m shapeverse_warp info > "$out/info.txt" 2>&1
 
@@ -57,11 +62,48 @@ if [[ $what == envbench ]]; then
   grep -h '^{' "$out/env_throughput.txt" "$out/train_throughput.txt" | cut -c1-200
 fi
 
+before_tree() {
+  # An earlier commit exported to .whl/before (git archive <commit> shapeverse_warp kernels benchmarks conf ...),
+  # carried in this call; BEFORE_COMMIT names it in the records.
+  [[ -d .whl/before/shapeverse_warp ]] || return 1
+  ln -sfn ../kernels .whl/before/shapeverse_warp/kernels
+}
+if [[ $what == levers ]]; then
+  if before_tree; then
+    (cd .whl/before && PYTHONPATH=$PWD:$site_path timeout 150 python benchmarks/env_throughput.py --device cuda:0 \
+      --envs 8192 --populations presets --no-save) 2>&1 | sed "s/^{/{\"commit\": \"${BEFORE_COMMIT:-before}\", /" \
+      > "$out/env_before.txt"
+  fi
+  timeout 420 python benchmarks/env_throughput.py --device cuda:0 --envs 8192 --populations presets --anchor --profile \
+    --variants ${LEVERS:-all_pairs default all_pairs_sized limbs_large iter5 sparse substeps2} > "$out/levers.txt" 2>&1
+  timeout 120 python benchmarks/env_throughput.py --device cuda:0 --envs 4096 16384 --populations presets \
+    --variants default > "$out/levers_scale.txt" 2>&1
+  grep -h '^{' "$out/env_before.txt" "$out/levers.txt" "$out/levers_scale.txt" 2>/dev/null | python benchmarks/summarize.py
+fi
+if [[ $what == learner ]]; then
+  timeout 60 python -m pytest -q -p no:cacheprovider -p no:hydra_pytest -k cuda tests/test_learner_levers.py \
+    > "$out/pytest_learner.txt" 2>&1
+  tail -1 "$out/pytest_learner.txt"
+  if before_tree; then
+    (cd .whl/before && PYTHONPATH=$PWD:$site_path timeout 120 python benchmarks/train_throughput.py \
+      --envs 8192 --iterations 5) 2>&1 | sed "s/^{/{\"commit\": \"${BEFORE_COMMIT:-before}\", /" \
+      > "$out/train_before.txt"
+  fi
+  timeout 150 python benchmarks/train_throughput.py --envs 8192 --iterations 5 --variants baseline \
+    --sim self_collision_pairs=all > "$out/train_all_pairs.txt" 2>&1
+  timeout 300 python benchmarks/train_throughput.py --envs 8192 --iterations 5 \
+    --variants ${LEARNER:-baseline fused tf32 graph all all_minibatch2} > "$out/learner.txt" 2>&1
+  grep -h '^{' "$out/train_before.txt" "$out/train_all_pairs.txt" "$out/learner.txt" 2>/dev/null \
+    | python benchmarks/summarize.py
+fi
 if [[ $what == ttq ]]; then
   # Time-to-quality of the main job (population, from scratch on CUDA): evaluated every 60 s of training over
   # 3 start phases per body, until all five walk; ~8 minutes. Call again to resume (same run directory).
-  timeout 570 python benchmarks/time_to_quality.py --run-dir /tmp/ttq --mark-s 60 --max-wall-s 420 --until walk \
-    --tag population +experiment=population train.device=cuda:0 > "$out/ttq.txt" 2>&1
+  # TTQ_ARGS: extra overrides of the run (e.g. the learner settings measured by `learner`).
+  # shellcheck disable=SC2086
+  timeout ${TTQ_TIMEOUT:-570} python benchmarks/time_to_quality.py --run-dir /tmp/ttq --mark-s ${TTQ_MARK:-60} \
+    --max-wall-s ${TTQ_WALL:-420} --until ${TTQ_UNTIL:-walk} --tag ${TTQ_TAG:-population} +experiment=population \
+    train.device=cuda:0 ${TTQ_ARGS:-} > "$out/ttq.txt" 2>&1
   grep -h '^{' "$out/ttq.txt" | cut -c1-400
   tail -2 "$out/ttq.txt"
 fi

@@ -2,7 +2,8 @@
 
     python benchmarks/physics_settings.py [--device cpu|cuda:0] [--envs 16] [--settings default iter10 ...]
 
-For every setting (substeps, solver iterations, line-search iterations, self-collision) it measures, in one run:
+For every setting (substeps, solver iterations, line-search iterations, self-collision and its pairs, contact
+and constraint capacity) it measures, in one run:
 
 * tracking: small_1, base and large_2 track the retargeted walk for ``--seconds`` with their roots held and the
   anchor gains (``shapeverse_warp.sim.tracking.track_reference``); worst and mean body distance to the
@@ -27,7 +28,8 @@ from sim_throughput import _time, _versions  # same directory: the runner puts i
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
-# Each setting spells out what it changes from SimConfig's defaults (4 substeps, 20 / 10 iterations, self-collision).
+# Each setting spells out what it changes from SimConfig's defaults (4 substeps, 20 / 10 iterations, self-collision
+# between the limbs pairs with capacity 64 / 128; all_pairs: every non-adjacent pair, capacity 192 / 768).
 SETTINGS = {
     "substeps4": {"substeps": 4},
     "substeps4_iter10": {"substeps": 4, "iterations": 10, "ls_iterations": 5},
@@ -37,6 +39,8 @@ SETTINGS = {
     "substeps2": {"substeps": 2},
     "substeps2_iter5": {"substeps": 2, "iterations": 5, "ls_iterations": 3},
     "substeps2_no_self_collision": {"substeps": 2, "self_collision": False},
+    "substeps4_all_pairs": {"substeps": 4, "self_collision_pairs": "all"},
+    "substeps2_all_pairs": {"substeps": 2, "self_collision_pairs": "all"},
 }
 
 

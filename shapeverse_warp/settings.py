@@ -21,15 +21,22 @@ class SimConfig:
         substeps: physics substeps per policy frame.
         solver: "mujoco_warp" (MuJoCo-Warp on the array device) or "mujoco_c" (MuJoCo C; one world).
         iterations: constraint solver iterations.
+        constraint_solver: MuJoCo's constraint solver, "newton" (exact Newton steps on the dense Hessian) or
+            "cg" (conjugate gradient, no factorization).
+        tolerance: solver tolerance (None: Newton's default); iterations stop below it.
+        jacobian: constraint Jacobian layout, "auto" (dense below 60 DOF), "dense" or "sparse".
         ls_iterations: line-search iterations.
         integrator: MuJoCo integrator ("implicitfast" treats joint damping implicitly).
         cone: friction cone ("pyramidal" or "elliptic").
         friction: ground and body sliding friction coefficient.
         armature: joint armature [kg m^2] added to every actuated DOF.
         self_collision: collide non-adjacent bodies of one character.
+        self_collision_pairs: which of them: "all" (every pair not parent and child) or "limbs" (arms against
+            trunk and thighs, leg against leg: the pairs that touch in human motion); rest overlaps are
+            filtered either way.
         revolute_as_spherical: make knees, elbows and toes ball joints.
-        nconmax: contacts per world (None: sized from the character).
-        njmax: constraint rows per world (None: sized from the character).
+        nconmax: contacts per world (None: sized from the self-collision pairs, ``sim.world.CAPACITY``).
+        njmax: constraint rows per world (None: sized from the self-collision pairs).
         use_graph: let callers capture a frame (physics, or the env's whole step) in one Warp graph (CUDA; CPU too
             where Warp supports it).
     """
@@ -38,12 +45,16 @@ class SimConfig:
     substeps: int = 4
     solver: str = "mujoco_warp"
     iterations: int = 20
+    constraint_solver: str = "newton"
+    tolerance: float | None = None
+    jacobian: str = "auto"
     ls_iterations: int = 10
     integrator: str = "implicitfast"
     cone: str = "pyramidal"
     friction: float = 1.0
     armature: float = 0.02
     self_collision: bool = True
+    self_collision_pairs: str = "limbs"
     revolute_as_spherical: bool = False
     nconmax: int | None = None
     njmax: int | None = None
@@ -215,6 +226,17 @@ class PPOConfig:
         normalize_observations: use the running observation normalizer.
         obs_clip: normalized observations are clipped to [−obs_clip, obs_clip].
         max_kl: KL early stop per iteration (None: off); see the module docstring.
+        fused_optimizer: Adam with ``fused=True`` (one kernel for the whole step) when the parameters are on
+            CUDA; on the CPU, Adam with ``foreach=True`` instead. Off: torch's default Adam (``foreach`` on
+            CUDA, a per-parameter loop on the CPU). The optimizer state saved in checkpoints loads into
+            either kind.
+        tf32: TF32 float32 matmuls on CUDA (``torch.backends.cuda.matmul.allow_tf32``, set when the runner
+            is built on a CUDA device; process-wide, so every float32 CUDA matmul after that, the env's
+            torch code included). No effect on the CPU: the flag is not touched there.
+        graph_rollout: on CUDA, capture the rollout's per-step policy work (normalization, sampling, value,
+            normalizer accumulation) in one CUDA graph replayed every step (the env step stays outside).
+            Same values as the eager rollout for the same inputs and generator state. On the CPU, or when
+            capture fails, the same step function runs eagerly (warned once).
     """
 
     num_steps_per_env: int = 24
@@ -241,6 +263,9 @@ class PPOConfig:
     normalize_observations: bool = True
     obs_clip: float = 5.0
     max_kl: float | None = None
+    fused_optimizer: bool = False
+    tf32: bool = False
+    graph_rollout: bool = False
 
     def validate(self) -> PPOConfig:
         """Raises ConfigError naming the first field that is out of range; returns self."""
@@ -274,4 +299,7 @@ class PPOConfig:
         if not self.actor_hidden_dims or not self.critic_hidden_dims:
             name = "actor_hidden_dims" if not self.actor_hidden_dims else "critic_hidden_dims"
             bad(name, "must not be empty")
+        for name in ("fused_optimizer", "tf32", "graph_rollout"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, "must be true or false")
         return self

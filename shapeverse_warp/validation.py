@@ -244,10 +244,13 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
     "sim": {
         "fps": number(1.0, 1000.0), "substeps": integer(1, 100), "solver": choice("mujoco_warp", "mujoco_c"),
         "iterations": integer(1, 1000), "ls_iterations": integer(0, 1000),
+        "constraint_solver": choice("newton", "cg"), "tolerance": optional(number(0.0, 1.0)),
+        "jacobian": choice("auto", "dense", "sparse"),
         "integrator": choice("implicitfast", "implicit", "euler", "rk4", "discrete"),
         "cone": choice("pyramidal", "elliptic"),
         "friction": number(0.0, 10.0), "armature": number(0.0, 10.0), "self_collision": boolean,
-        "revolute_as_spherical": boolean, "nconmax": optional(integer(1, 10**7)),
+        "self_collision_pairs": choice("all", "limbs"), "revolute_as_spherical": boolean,
+        "nconmax": optional(integer(1, 10**7)),
         "njmax": optional(integer(1, 10**7)), "use_graph": boolean,
     },
     "control": {
@@ -276,6 +279,7 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "bootstrap_time_outs": boolean, "init_noise_std": positive(10.0), "actor_hidden_dims": _HIDDEN,
         "critic_hidden_dims": _HIDDEN, "activation": choice("elu", "relu", "tanh", "silu"),
         "normalize_observations": boolean, "obs_clip": positive(1e6), "max_kl": optional(positive(100.0)),
+        "fused_optimizer": boolean, "tf32": boolean, "graph_rollout": boolean,
     },
     "train": {
         "max_iterations": integer(1, 10**9), "seed": integer(0, SEED_MAX), "device": _device,

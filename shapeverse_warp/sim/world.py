@@ -65,6 +65,42 @@ def _segment_distance_exact(p0, p1, q0, q1) -> np.ndarray:
     return np.linalg.norm(p0 + d1 * s[..., None] - (q0 + d2 * t[..., None]), axis=-1)
 
 
+_ARM_BODIES = ("shoulder", "elbow", "wrist")
+_LEG_BODIES = ("hip", "knee", "ankle", "toe")
+_TRUNK_AND_THIGHS = ("pelvis", "spine1", "spine2", "spine3", "left_hip", "right_hip")
+SELF_COLLISION_PAIR_SETS = ("all", "limbs")
+CAPACITY = {"all": (192, 768), "limbs": (64, 128)}
+"""Default (nconmax, njmax) per world by self-collision pair set. The broadphase needs a slot per candidate
+pair, so the capacity follows the pairs checked. Measured on the CPU (10 worlds of the presets, 4 s): walking,
+~9 contacts and at most 24 constraint rows per world, and 48 slots overflow with either pair set; bodies
+lying on the ground (no early termination), ~29 contacts, at most 37 per world in a frame and 36 rows,
+where 64 slots overflow with ``all`` and not with ``limbs``."""
+
+
+def self_collision_pairs(kind: str = "all") -> list[tuple[int, int]]:
+    """Body pairs (i < j) of one character that may collide, before the rest-overlap filter.
+
+    ``all``: every pair that is not parent and child. ``limbs``: only the pairs that touch in human motion —
+    each upper arm, forearm and hand against the pelvis, spine and both thighs, and every body of one leg
+    against every body of the other (hands against the head, arm against arm, feet against the trunk are not
+    checked).
+    """
+    if kind not in SELF_COLLISION_PAIR_SETS:
+        raise ConfigError(f"sim.self_collision_pairs: expected one of {list(SELF_COLLISION_PAIR_SETS)}, got {kind!r}")
+    non_adjacent = [(i, j) for i in range(BODY_COUNT) for j in range(i + 1, BODY_COUNT)
+                    if BODY_PARENTS[j] != i and BODY_PARENTS[i] != j]
+    if kind == "all":
+        return non_adjacent
+    index = {spec.name: k for k, spec in enumerate(SKELETON)}
+    arms = [index[f"{side}_{part}"] for side in ("left", "right") for part in _ARM_BODIES]
+    trunk = [index[name] for name in _TRUNK_AND_THIGHS]
+    left_leg = [index[f"left_{part}"] for part in _LEG_BODIES]
+    right_leg = [index[f"right_{part}"] for part in _LEG_BODIES]
+    wanted = {tuple(sorted((a, t))) for a in arms for t in trunk}
+    wanted |= {tuple(sorted((a, b))) for a in left_leg for b in right_leg}
+    return [pair for pair in non_adjacent if pair in wanted]
+
+
 def rest_overlap_pairs(bodies: BodyBatch, margin: float = 0.01) -> list[tuple[int, int]]:
     """Body pairs (not parent-child) whose capsules overlap in the rest pose in any character.
 
@@ -194,8 +230,15 @@ class CharacterWorlds:
                 ))
         b.add_articulation(joints, label="character")
         if self.cfg.self_collision:
+            # Parent-child pairs never collide in Newton; of the others, filter those not in the chosen set
+            # and those that overlap at rest.
+            colliding = set(self_collision_pairs(self.cfg.self_collision_pairs))
+            for i, j in self_collision_pairs("all"):
+                if (i, j) not in colliding:
+                    b.add_shape_collision_filter_pair(i, j)
             for i, j in rest_overlap_pairs(bodies):
-                b.add_shape_collision_filter_pair(i, j)
+                if (i, j) in colliding:
+                    b.add_shape_collision_filter_pair(i, j)
         else:
             for i in range(BODY_COUNT):
                 for j in range(i + 1, BODY_COUNT):
@@ -245,19 +288,24 @@ class CharacterWorlds:
 
     def _make_solver(self):
         newton = self._newton
-        # Self-collision of 22 capsules plus the ground needs ~160 contacts per world at worst; MuJoCo-Warp
-        # reports an overflow (and drops contacts) when nconmax/njmax are too small.
-        contacts_per_world = self.cfg.nconmax or 192
+        # MuJoCo-Warp reports an overflow (and drops contacts) when nconmax/njmax are too small; its kernels
+        # run over the whole capacity, so it is sized to what is used (CAPACITY).
+        default_contacts, default_rows = CAPACITY[self.cfg.self_collision_pairs if self.cfg.self_collision else "limbs"]
+        contacts_per_world = self.cfg.nconmax or default_contacts
         common = dict(
             iterations=self.cfg.iterations,
             ls_iterations=self.cfg.ls_iterations,
             integrator=self.cfg.integrator,
             cone=self.cfg.cone,
+            solver=self.cfg.constraint_solver,
+            jacobian=self.cfg.jacobian,
         )
+        if self.cfg.tolerance is not None:
+            common["tolerance"] = self.cfg.tolerance
         if self.cfg.solver == "mujoco_c":
             return newton.solvers.SolverMuJoCo(self.model, use_mujoco_cpu=True, **common)
         return newton.solvers.SolverMuJoCo(
-            self.model, nconmax=contacts_per_world, njmax=self.cfg.njmax or 4 * contacts_per_world, **common
+            self.model, nconmax=contacts_per_world, njmax=self.cfg.njmax or default_rows, **common
         )
 
     # ------------------------------------------------------------------ per-world parameters
