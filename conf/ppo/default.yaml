@@ -9,3 +9,13 @@ num_steps_per_env: 24
 init_noise_std: 0.1
 schedule: fixed
 learning_rate: 5.0e-5
+# Learner throughput switches, all off by default (docs/PPO.md; compare them with
+# benchmarks/train_throughput.py --variants):
+# fused_optimizer: fused CUDA Adam (foreach Adam on the CPU); may differ from the default Adam in the last
+#   bits; checkpoints load across kinds.
+# tf32: TF32 float32 matmuls on CUDA (process-wide flag, set when the runner is built); nothing on the CPU.
+# graph_rollout: the rollout's per-step policy work (normalize, sample, value, normalizer accumulation)
+#   replayed as one CUDA graph; the same values as eager; on the CPU it runs eagerly (warned once).
+fused_optimizer: false
+tf32: false
+graph_rollout: false

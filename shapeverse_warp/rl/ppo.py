@@ -27,7 +27,20 @@ from shapeverse_warp.rl.networks import ActorCritic
 from shapeverse_warp.rl.storage import RolloutStorage
 from shapeverse_warp.settings import PPOConfig
 
-__all__ = ["PPO", "PPOConfig", "gaussian_kl"]
+__all__ = ["PPO", "PPOConfig", "gaussian_kl", "make_optimizer"]
+
+
+def make_optimizer(parameters, learning_rate: float, fused: bool = False) -> torch.optim.Adam:
+    """Adam over ``parameters``: torch's default implementation, or with ``fused`` the fused CUDA kernel
+    when every parameter is on CUDA (``foreach`` otherwise: the CPU's fastest, since fused CPU Adam is
+    not in every torch this runs on). All kinds keep the same state_dict layout, so a checkpoint's
+    optimizer state loads into any of them (torch moves the ``step`` counters where each kind keeps them)."""
+    parameters = list(parameters)
+    if not fused:
+        return torch.optim.Adam(parameters, lr=learning_rate)
+    if parameters and all(p.is_cuda for p in parameters):
+        return torch.optim.Adam(parameters, lr=learning_rate, fused=True)
+    return torch.optim.Adam(parameters, lr=learning_rate, foreach=True)
 
 
 def gaussian_kl(mean_old: torch.Tensor, std_old: torch.Tensor, mean_new: torch.Tensor,
@@ -46,7 +59,8 @@ class PPO:
         self.cfg = cfg.validate()
         self.distributed = distributed
         self.learning_rate = float(cfg.learning_rate)
-        self.optimizer = torch.optim.Adam(actor_critic.parameters(), lr=self.learning_rate)
+        self.optimizer = make_optimizer(actor_critic.parameters(), self.learning_rate,
+                                        fused=cfg.fused_optimizer)
 
     def set_learning_rate(self, learning_rate: float) -> None:
         """Sets the lr of every parameter group."""

@@ -32,7 +32,7 @@ from shapeverse_warp.errors import CheckpointError
 from shapeverse_warp.io.atomic import atomic_write
 from shapeverse_warp.rl.distributed import DistributedContext
 from shapeverse_warp.rl.networks import ActorCritic
-from shapeverse_warp.rl.normalizer import EmpiricalNormalizer
+from shapeverse_warp.rl.normalizer import EmpiricalNormalizer, merge_moments
 from shapeverse_warp.rl.ppo import PPO, PPOConfig
 from shapeverse_warp.rl.storage import RolloutStorage
 from shapeverse_warp.rl.vec_env import VecEnv
@@ -227,6 +227,63 @@ def _scalar(value) -> torch.Tensor | float:
     return float(value)
 
 
+# ------------------------------------------------------------------------------ graphed rollout step
+_WARNED: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _WARNED:
+        _WARNED.add(message)
+        warnings.warn(message, stacklevel=3)
+
+
+def accumulate_moments(moments: tuple[torch.Tensor, torch.Tensor, torch.Tensor], obs: torch.Tensor,
+                       count: torch.Tensor) -> None:
+    """``EmpiricalNormalizer.accumulate``'s arithmetic, in place: folds a batch of raw observations
+    (B, size) into ``moments`` = (count (), mean (size,), M2 (size,)), float64 tensors that keep their
+    storage (so a CUDA graph can replay it). ``count`` is B as a float64 0-d tensor on the same device."""
+    batch = obs.reshape(-1, moments[1].shape[0]).to(torch.float64)
+    mean = batch.mean(0)
+    m2 = (batch - mean).square().sum(0)
+    for target, value in zip(moments, merge_moments(*moments, count, mean, m2)):
+        target.copy_(value)
+
+
+class _RolloutGraph:
+    """One CUDA graph of ``step(static_obs)``: ``__call__(obs)`` copies obs into the static input, replays,
+    and returns the static outputs (overwritten by the next call).
+
+    Capture follows torch's recipe: warm-up iterations on a side stream, then ``torch.cuda.graph``. The
+    CUDA generator state is restored after capture, so the warm-up's draws leave no trace; every replay
+    draws fresh samples from the generator's current offset (torch's graph-safe philox RNG).
+    ``signature`` identifies the storages the graph reads (parameters, normalizer statistics): when they
+    change, the graph is stale and must be captured again.
+    """
+
+    def __init__(self, step, obs: torch.Tensor, signature: tuple, warmup: int = 3):
+        device = obs.device
+        self.signature = signature
+        self.static_obs = obs.clone()
+        rng = torch.cuda.get_rng_state(device)
+        try:
+            side = torch.cuda.Stream(device)
+            side.wait_stream(torch.cuda.current_stream(device))
+            with torch.cuda.stream(side):
+                for _ in range(warmup):
+                    step(self.static_obs)
+            torch.cuda.current_stream(device).wait_stream(side)
+            self.graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(self.graph):
+                self.outputs = step(self.static_obs)
+        finally:
+            torch.cuda.set_rng_state(rng, device)
+
+    def __call__(self, obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        self.static_obs.copy_(obs)
+        self.graph.replay()
+        return self.outputs
+
+
 # --------------------------------------------------------------------------------------------- runner
 class OnPolicyRunner:
     """Trains an :class:`ActorCritic` on a VecEnv with PPO.
@@ -261,6 +318,9 @@ class OnPolicyRunner:
             raise ValueError(f"keep_checkpoints: must be >= 0, got {keep_checkpoints}")
         self.keep_checkpoints = int(keep_checkpoints)
         seed_everything(self.seed + self.rank)
+        if self.device.type == "cuda":
+            # Process-wide; set either way so the config alone decides (default off: torch's default).
+            torch.backends.cuda.matmul.allow_tf32 = bool(self.cfg.tf32)
 
         self.num_obs = int(env.num_obs)
         self.num_actions = int(env.num_actions)
@@ -277,6 +337,12 @@ class OnPolicyRunner:
                                       self.device)
         self.iteration = 0
         self._obs: torch.Tensor | None = None
+        # ppo.graph_rollout: the in-place pending normalizer moments of the rollout, the captured step
+        # (None until the first rollout, or after load/initialize), and whether capture is off for good.
+        self._moments: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+        self._batch_count: torch.Tensor | None = None
+        self._rollout_graph: _RolloutGraph | None = None
+        self._graph_unavailable = False
         self._episode_return = torch.zeros(env.num_envs, device=self.device)
         self._episode_length = torch.zeros(env.num_envs, device=self.device)
         self._recent_returns: deque[float] = deque(maxlen=100)
@@ -317,6 +383,81 @@ class OnPolicyRunner:
             self._writer = None
 
     # ------------------------------------------------------------------------------------ rollout
+    def _policy_step(self, obs: torch.Tensor, moments=None) -> tuple[torch.Tensor, ...]:
+        """The per-step policy work of the rollout, for raw observations ``obs``: returns (obs_norm,
+        actions, log_probs, values, mean, std) and adds ``obs`` to the pending normalizer statistics.
+
+        One function for the eager and the CUDA-graph rollout. With ``moments`` (ppo.graph_rollout) it is
+        graph-safe: sampling without a host sync (``ActorCritic.act(sync_free=True)``, the same values) and
+        the statistics folded in place into ``moments`` (``accumulate_moments``, the same arithmetic as
+        ``EmpiricalNormalizer.accumulate``), handed to the normalizer after the rollout."""
+        policy = self.actor_critic
+        obs_norm = self._normalize(obs)
+        actions, log_probs, mean, std = policy.act(obs_norm, sync_free=moments is not None)
+        values = policy.evaluate(obs_norm)
+        if self.cfg.normalize_observations:
+            if moments is None:
+                self.normalizer.accumulate(obs)
+            else:
+                accumulate_moments(moments, obs, self._batch_count)
+        return obs_norm, actions, log_probs, values, mean, std
+
+    def _graph_signature(self) -> tuple:
+        tensors = [*self.actor_critic.parameters(), *self.actor_critic.buffers(), *self.normalizer.buffers(),
+                   *self._moments, self._batch_count]
+        return tuple((t.data_ptr(), tuple(t.shape)) for t in tensors)
+
+    def _graphed_step(self, obs: torch.Tensor):
+        """The step function of a ppo.graph_rollout rollout: the captured CUDA graph (captured now when
+        there is none or the storages it reads changed), or, on the CPU or when capture failed, the same
+        ``_policy_step`` run eagerly."""
+        if self._moments is None:
+            size = self.num_obs
+            self._moments = (torch.zeros((), dtype=torch.float64, device=self.device),
+                             torch.zeros(size, dtype=torch.float64, device=self.device),
+                             torch.zeros(size, dtype=torch.float64, device=self.device))
+            self._batch_count = torch.full((), float(self.env.num_envs), dtype=torch.float64, device=self.device)
+        moments = self._moments
+
+        def step(obs_in):
+            return self._policy_step(obs_in, moments)
+
+        def eager():
+            for tensor in moments:
+                tensor.zero_()
+            return step
+
+        if self._graph_unavailable:
+            return eager()
+        if self.device.type != "cuda" or not torch.cuda.is_available():
+            self._graph_unavailable = True
+            _warn_once(f"ppo.graph_rollout: CUDA graphs need a CUDA device (this runner is on {self.device}); "
+                       "the rollout's policy step runs eagerly")
+            return eager()
+        signature = self._graph_signature()
+        if self._rollout_graph is None or self._rollout_graph.signature != signature:
+            self._rollout_graph = None
+            try:
+                self._rollout_graph = _RolloutGraph(step, obs, signature)
+            except Exception as exc:  # capture can fail for many reasons; training goes on eagerly
+                self._graph_unavailable = True
+                _warn_once(f"ppo.graph_rollout: CUDA graph capture failed ({type(exc).__name__}: {exc}); "
+                           "the rollout's policy step runs eagerly")
+                return eager()
+        for tensor in moments:  # after capture: the warm-up ran through them
+            tensor.zero_()
+        return self._rollout_graph
+
+    def _hand_moments_to_normalizer(self) -> None:
+        """Merges the rollout's in-place moments (ppo.graph_rollout) into the normalizer's pending
+        statistics, as ``accumulate`` would have left them (exactly so when they were empty, as they are
+        at the start of every rollout: the previous commit cleared them)."""
+        normalizer = self.normalizer
+        if normalizer._pending_mean.device != normalizer.mean.device:
+            normalizer._reset_pending()
+        normalizer._pending_count, normalizer._pending_mean, normalizer._pending_m2 = merge_moments(
+            normalizer._pending_count, normalizer._pending_mean, normalizer._pending_m2, *self._moments)
+
     @torch.no_grad()
     def _collect(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         cfg = self.cfg
@@ -333,12 +474,11 @@ class OnPolicyRunner:
         # Running per-term episode sums at every step (T, N), selected by finished_mask after the rollout:
         # indexing with ``dones`` inside the loop would sync the device once per term and step.
         finished_terms: dict[str, torch.Tensor] = {}
+        # ppo.graph_rollout: a replayed CUDA graph whose outputs are static buffers, overwritten by the next
+        # step (everything below copies or consumes them within the step; envs copy actions in step()).
+        step = self._graphed_step(obs) if cfg.graph_rollout else self._policy_step
         for t in range(cfg.num_steps_per_env):
-            obs_norm = self._normalize(obs)
-            actions, log_probs, mean, std = policy.act(obs_norm)
-            values = policy.evaluate(obs_norm)
-            if cfg.normalize_observations:
-                self.normalizer.accumulate(obs)
+            obs_norm, actions, log_probs, values, mean, std = step(obs)
             next_obs, rewards, dones, extras = self.env.step(actions)
             rewards = rewards.to(self.device, torch.float32).reshape(-1)
             dones = dones.to(self.device).reshape(-1).bool()
@@ -377,6 +517,8 @@ class OnPolicyRunner:
             # Clone: the env may overwrite its observation buffer in place on the next step.
             obs = next_obs.to(self.device).clone()
 
+        if cfg.graph_rollout and cfg.normalize_observations:
+            self._hand_moments_to_normalizer()
         last_values = policy.evaluate(self._normalize(obs))
         storage.compute_returns(last_values, cfg.gamma, cfg.lam,
                                 normalize_advantages=cfg.advantage_normalization == "batch")
@@ -537,6 +679,9 @@ class OnPolicyRunner:
         """
         path = Path(path)
         data = _read_checkpoint(path, self.device)
+        # load_state_dict copies into the existing storages, which a captured rollout graph reads; it is
+        # dropped anyway so that nothing can replay against stale tensors (the next rollout recaptures).
+        self._rollout_graph = None
         if int(data["num_actions"]) != self.num_actions:
             raise CheckpointError(f"{path}: num_actions is {data['num_actions']} in the checkpoint but "
                                   f"{self.num_actions} in this env")
@@ -595,6 +740,7 @@ class OnPolicyRunner:
         """
         path = resolve_checkpoint(path_or_spec)
         data = _read_checkpoint(path, self.device)
+        self._rollout_graph = None  # as in load()
         if int(data["num_actions"]) != self.num_actions:
             raise CheckpointError(f"{path}: num_actions is {data['num_actions']} in the checkpoint but "
                                   f"{self.num_actions} in this env")
