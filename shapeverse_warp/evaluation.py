@@ -219,6 +219,28 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
     return {"theta_sweep": str(paths[0]), "theta_sweep_plot": str(paths[1])}
 
 
+def _remove_stale_outputs(out_dir: Path, cfg: DictConfig) -> list[Path]:
+    """Deletes what an earlier evaluation into ``out_dir`` wrote and this one will not rewrite (USD, preview,
+    report, θ study switched off), so the directory describes one evaluation only. Returns what it deleted."""
+    from shapeverse_warp.analysis.report import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
+
+    stale = []
+    if not cfg.export.usd:
+        stale.append(out_dir / cfg.export.usd_path)
+    if not cfg.export.preview:
+        stale.append(out_dir / "preview.png")
+    if not cfg.export.report:
+        stale += [out_dir / name for name in (REPORT_FILE, "metrics.json", GAIT_FIGURE, BMI_FIGURE)]
+    if not list(cfg.export.theta_sweep):
+        stale += [out_dir / "theta_sweep.json", out_dir / "theta_sweep.png"]
+    stale += sorted(out_dir.glob("gait_cycle_theta_*.png"))  # named by the sweep's ends: rewritten if any
+    removed = [path for path in stale if path.is_file()]
+    for path in removed:
+        path.unlink()
+        log.info("removed %s from an earlier evaluation (not written by this one)", path)
+    return removed
+
+
 def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview, report and
     ``evaluation.json`` into ``out_dir``. Returns the checkpoint, bodies, per-body table and outputs."""
@@ -254,6 +276,7 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     shape_theta = env.theta_np.copy()
     rollout, table = evaluate_at(shape_theta if cfg.export.theta is None else float(cfg.export.theta))
     out_dir.mkdir(parents=True, exist_ok=True)
+    _remove_stale_outputs(out_dir, cfg)
     outputs = {}
     if cfg.export.usd:
         from shapeverse_warp.io.usd import write_usd

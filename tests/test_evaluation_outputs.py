@@ -301,3 +301,29 @@ def test_usd_summary_command_on_written_stage(tmp_path, terminating):
     assert [c["termination_frame"] for c in summary["characters"]] == [None, 8, None]
     assert summary["characters"][1]["terminated_at_s"] == pytest.approx(8 / 30)
     assert summary["characters"][0]["height_m"] == pytest.approx(heights[0], abs=1e-5)
+
+
+def test_re_evaluation_removes_outputs_it_does_not_rewrite(tmp_path):
+    """Evaluating again into the same directory with the USD and the θ study off leaves no earlier stage or
+    sweep behind; what the new evaluation writes again (preview, report) is left for it to overwrite."""
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from shapeverse_warp.config import register
+    from shapeverse_warp.evaluation import _remove_stale_outputs
+
+    conf = Path(__file__).resolve().parent.parent / "conf"
+    register()
+    with initialize_config_dir(config_dir=str(conf), version_base=None):
+        cfg = compose(config_name="config", overrides=["export.usd=false", "train.device=cpu"])
+    earlier = ["rollout.usdc", "preview.png", "report.md", "theta_sweep.json", "theta_sweep.png",
+               "gait_cycle_theta_0.png", "gait_cycle_theta_1.png", "metrics.json", "policy.pt"]
+    for name in earlier:
+        (tmp_path / name).write_text("earlier")
+    assert cfg.export.usd_path == "rollout.usdc" and not list(cfg.export.theta_sweep)
+    removed = {path.name for path in _remove_stale_outputs(tmp_path, cfg)}
+    assert removed == {"rollout.usdc", "theta_sweep.json", "theta_sweep.png", "gait_cycle_theta_0.png",
+                       "gait_cycle_theta_1.png"}
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["metrics.json", "policy.pt", "preview.png",
+                                                               "report.md"]
