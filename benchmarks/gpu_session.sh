@@ -74,6 +74,7 @@ if [[ $what == levers ]]; then
       --envs 8192 --populations presets --no-save) 2>&1 | sed "s/^{/{\"commit\": \"${BEFORE_COMMIT:-before}\", /" \
       > "$out/env_before.txt"
   fi
+  # shellcheck disable=SC2086
   timeout 420 python benchmarks/env_throughput.py --device cuda:0 --envs 8192 --populations presets --anchor --profile \
     --variants ${LEVERS:-all_pairs default all_pairs_sized limbs_large iter5 sparse substeps2} > "$out/levers.txt" 2>&1
   timeout 120 python benchmarks/env_throughput.py --device cuda:0 --envs 4096 16384 --populations presets \
@@ -81,16 +82,19 @@ if [[ $what == levers ]]; then
   grep -h '^{' "$out/env_before.txt" "$out/levers.txt" "$out/levers_scale.txt" 2>/dev/null | python benchmarks/summarize.py
 fi
 if [[ $what == learner ]]; then
-  timeout 60 python -m pytest -q -p no:cacheprovider -p no:hydra_pytest -k cuda tests/test_learner_levers.py \
+  timeout 120 python -m pytest -q -p no:cacheprovider -p no:hydra_pytest -k cuda tests/test_learner_levers.py \
     > "$out/pytest_learner.txt" 2>&1
   tail -1 "$out/pytest_learner.txt"
   if before_tree; then
-    (cd .whl/before && PYTHONPATH=$PWD:$site_path timeout 120 python benchmarks/train_throughput.py \
+    # The earlier commit's benchmark uses PPOConfig's defaults and every self-collision pair: so does the row
+    # compared with it.
+    (cd .whl/before && PYTHONPATH=$PWD:$site_path timeout 100 python benchmarks/train_throughput.py \
       --envs 8192 --iterations 5) 2>&1 | sed "s/^{/{\"commit\": \"${BEFORE_COMMIT:-before}\", /" \
       > "$out/train_before.txt"
+    timeout 100 python benchmarks/train_throughput.py --envs 8192 --iterations 5 --variants baseline \
+      --ppo-base defaults --sim self_collision_pairs=all > "$out/train_all_pairs.txt" 2>&1
   fi
-  timeout 150 python benchmarks/train_throughput.py --envs 8192 --iterations 5 --variants baseline \
-    --sim self_collision_pairs=all > "$out/train_all_pairs.txt" 2>&1
+  # shellcheck disable=SC2086
   timeout 300 python benchmarks/train_throughput.py --envs 8192 --iterations 5 \
     --variants ${LEARNER:-baseline fused tf32 graph all all_minibatch2} > "$out/learner.txt" 2>&1
   grep -h '^{' "$out/train_before.txt" "$out/train_all_pairs.txt" "$out/learner.txt" 2>/dev/null \

@@ -7,11 +7,16 @@ benchmarks/results/<date>-<device>.jsonl. The first iterations (kernel compilati
 excluded from the timing. Variants (``VARIANTS``) are PPOConfig overrides of the learner's throughput
 switches, run one after another in this process; a variant that fails prints a line with "error" and the
 next one runs. ``commit`` is $SHAPEVERSE_COMMIT, else ``git rev-parse --short HEAD``, else "unknown".
+
+The learner starts from the training's PPO settings (conf/ppo/default.yaml; ``--ppo-base defaults``: the
+PPOConfig defaults, as earlier versions of this benchmark used), and ``--sim KEY=VALUE`` changes the physics
+(SimConfig fields, e.g. ``--sim self_collision_pairs=all substeps=2``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import gc
 import json
@@ -22,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import warp as wp
+import yaml
 
 VARIANTS: dict[str, dict] = {
     "baseline": {},
@@ -58,13 +64,37 @@ def commit() -> str:
     return result.stdout.strip() if result.returncode == 0 and result.stdout.strip() else "unknown"
 
 
-def run_case(envs: int, iterations: int, warmup: int, device: str, bodies, settings: dict | None = None) -> dict:
+def training_ppo_settings() -> dict:
+    """The PPO fields conf/ppo/default.yaml sets (the rest are PPOConfig's defaults there too)."""
+    from omegaconf import OmegaConf
+
+    from shapeverse_warp.rl.ppo import PPOConfig
+
+    known = {f.name for f in dataclasses.fields(PPOConfig)}
+    conf = OmegaConf.to_container(OmegaConf.load(Path(__file__).resolve().parent.parent / "conf/ppo/default.yaml"))
+    return {key: value for key, value in conf.items() if key in known}
+
+
+def parse_assignments(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings -> {key: YAML-parsed value}."""
+    parsed = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--sim: expected KEY=VALUE, got {item!r}")
+        parsed[key] = yaml.safe_load(value)
+    return parsed
+
+
+def run_case(envs: int, iterations: int, warmup: int, device: str, bodies, settings: dict | None = None,
+             sim: dict | None = None) -> dict:
     from shapeverse_warp.env.factory import make_env
     from shapeverse_warp.env.imitation_env import EnvConfig
     from shapeverse_warp.rl.ppo import PPOConfig
     from shapeverse_warp.rl.runner import OnPolicyRunner
+    from shapeverse_warp.sim.world import SimConfig
 
-    env = make_env(bodies, "walk", EnvConfig(num_envs=envs), device=device)
+    env = make_env(bodies, "walk", EnvConfig(num_envs=envs), sim_cfg=SimConfig(**(sim or {})), device=device)
     runner = OnPolicyRunner(env, PPOConfig(**(settings or {})), log_dir=None, device=env.device, seed=0,
                             progress_bar=False)
     runner.learn(warmup, save_interval=0)
@@ -107,7 +137,12 @@ def main():
     parser.add_argument("--bodies", nargs="+", default=["base", "small_1", "small_2", "large_1", "large_2"])
     parser.add_argument("--variants", nargs="+", default=["baseline"], choices=list(VARIANTS),
                         help="PPOConfig variants to run, each in turn (see VARIANTS)")
+    parser.add_argument("--ppo-base", choices=("train", "defaults"), default="train",
+                        help="start from the training's PPO settings (conf/ppo) or PPOConfig's defaults")
+    parser.add_argument("--sim", nargs="*", default=[], metavar="KEY=VALUE", help="SimConfig overrides")
     args = parser.parse_args()
+    base = training_ppo_settings() if args.ppo_base == "train" else {}
+    sim = parse_assignments(args.sim)
     wp.init()
     device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
     envs = args.envs or ([4096, 8192] if device.startswith("cuda") else [8])
@@ -116,11 +151,12 @@ def main():
     revision = commit()
     for count in envs:
         for variant in args.variants:
-            settings = VARIANTS[variant]
-            meta = {"variant": variant, "commit": revision, "settings": settings,
+            settings = {**base, **VARIANTS[variant]}
+            meta = {"variant": variant, "commit": revision, "settings": settings, "ppo_base": args.ppo_base,
+                    "sim": sim,
                     "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}
             try:
-                row = {**run_case(count, args.iterations, args.warmup, device, args.bodies, settings), **meta}
+                row = {**run_case(count, args.iterations, args.warmup, device, args.bodies, settings, sim), **meta}
             except Exception as exc:  # one failing variant must not cost the others their measurement
                 row = {"benchmark": "train_throughput", "device": device, "envs": count, **meta,
                        "error": f"{type(exc).__name__}: {exc}"}
