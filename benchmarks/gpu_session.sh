@@ -77,8 +77,10 @@ if [[ $what == levers ]]; then
   # shellcheck disable=SC2086
   timeout 420 python benchmarks/env_throughput.py --device cuda:0 --envs 8192 --populations presets --anchor --profile \
     --variants ${LEVERS:-all_pairs default all_pairs_sized limbs_large iter5 sparse substeps2} > "$out/levers.txt" 2>&1
-  timeout 120 python benchmarks/env_throughput.py --device cuda:0 --envs 4096 16384 --populations presets \
-    --variants default > "$out/levers_scale.txt" 2>&1
+  if [[ ${SCALE:-1} == 1 ]]; then
+    timeout 120 python benchmarks/env_throughput.py --device cuda:0 --envs 4096 16384 --populations presets \
+      --variants default > "$out/levers_scale.txt" 2>&1
+  fi
   grep -h '^{' "$out/env_before.txt" "$out/levers.txt" "$out/levers_scale.txt" 2>/dev/null | python benchmarks/summarize.py
 fi
 if [[ $what == learner ]]; then
