@@ -8,7 +8,8 @@ deterministic, no atomics.
 Heading frame: origin at the root (pelvis joint) projected on the ground, x along the root's facing
 direction (+X of the pelvis frame projected on the ground plane), z up.
 
-Observation layout (``observation_size(body_count, shape_size)`` floats per env), in this order:
+Observation layout (``observation_size(body_count, shape_size)`` floats per env, then the optional θ and
+future-frame blocks), in this order:
 
 ====================  ======================  ==================================================
 root height           1                       pelvis joint z [m]
@@ -26,6 +27,10 @@ reference joints      6 (B-1)                 q_ref · q⁻¹ per joint, tangent
 reference bodies      3 (B-1)                 ref minus current body positions, heading frame [m]
 θ (optional)          1                       the env's θ, appended in the θ-conditioned mode
                                               (``theta_observation_kernel``)
+future frames         (10 + 9 (B-1)) each     per entry k of ``env.future_frames`` (optional, in
+                                              its order): the reference root, joints and bodies
+                                              blocks above for the reference at clip time t + k·dt
+                                              (``future_reference_kernel``, after θ)
 ====================  ======================  ==================================================
 
 The tangent-normal encoding (rotated x and z axes) is continuous, unlike Euler angles or quaternions.
@@ -56,6 +61,12 @@ def observation_size(body_count: int, shape_size: int) -> int:
         6 * (body_count - 1) + 3 * (body_count - 1)
 
 
+def reference_block_size(body_count: int) -> int:
+    """Floats of one reference block (root, joints, bodies), as written for the next frame and for each
+    future frame."""
+    return 1 + 6 + 3 + 6 * (body_count - 1) + 3 * (body_count - 1)
+
+
 @wp.func
 def write_vec3(obs: wp.array2d(dtype=float), env: int, offset: int, v: wp.vec3) -> int:
     obs[env, offset + 0] = v[0]
@@ -70,6 +81,36 @@ def write_tan_norm(obs: wp.array2d(dtype=float), env: int, offset: int, q: wp.qu
     for k in range(6):
         obs[env, offset + k] = tn[k]
     return offset + 6
+
+
+@wp.func
+def write_reference_block(
+    obs: wp.array2d(dtype=float),
+    env: int,
+    offset: int,
+    h_inv: wp.quat,
+    root_p: wp.vec3,
+    body_pos: wp.array2d(dtype=wp.vec3),
+    local_q: wp.array2d(dtype=wp.quat),
+    ref_body_pos: wp.array2d(dtype=wp.vec3),
+    ref_body_quat: wp.array2d(dtype=wp.quat),
+    ref_local_q: wp.array2d(dtype=wp.quat),
+) -> int:
+    """One reference block from column ``offset``: reference root height, reference root rotation in the
+    current heading frame (``h_inv``: its inverse), reference minus current root position, q_ref · q⁻¹ per
+    joint, reference minus current body positions (heading frame). Returns the next column."""
+    body_count = body_pos.shape[1]
+    o = offset
+    ref_root_p = ref_body_pos[env, 0]
+    obs[env, o] = ref_root_p[2]
+    o += 1
+    o = write_tan_norm(obs, env, o, h_inv * ref_body_quat[env, 0])
+    o = write_vec3(obs, env, o, wp.quat_rotate(h_inv, ref_root_p - root_p))
+    for b in range(1, body_count):
+        o = write_tan_norm(obs, env, o, ref_local_q[env, b] * quat_conj(local_q[env, b]))
+    for b in range(1, body_count):
+        o = write_vec3(obs, env, o, wp.quat_rotate(h_inv, ref_body_pos[env, b] - body_pos[env, b]))
+    return o
 
 
 @wp.kernel
@@ -117,15 +158,30 @@ def observation_kernel(
     obs_out[env, o] = wp.sin(2.0 * wp.pi * phase)
     obs_out[env, o + 1] = wp.cos(2.0 * wp.pi * phase)
     o += 2
-    ref_root_p = ref_body_pos[env, 0]
-    obs_out[env, o] = ref_root_p[2]
-    o += 1
-    o = write_tan_norm(obs_out, env, o, h_inv * ref_body_quat[env, 0])
-    o = write_vec3(obs_out, env, o, wp.quat_rotate(h_inv, ref_root_p - root_p))
-    for b in range(1, body_count):
-        o = write_tan_norm(obs_out, env, o, ref_local_q[env, b] * quat_conj(local_q[env, b]))
-    for b in range(1, body_count):
-        o = write_vec3(obs_out, env, o, wp.quat_rotate(h_inv, ref_body_pos[env, b] - body_pos[env, b]))
+    o = write_reference_block(obs_out, env, o, h_inv, root_p, body_pos, local_q, ref_body_pos, ref_body_quat,
+                              ref_local_q)
+
+
+@wp.kernel
+def future_reference_kernel(
+    # State in:
+    body_pos: wp.array2d(dtype=wp.vec3),
+    body_quat: wp.array2d(dtype=wp.quat),
+    local_q: wp.array2d(dtype=wp.quat),
+    ref_body_pos: wp.array2d(dtype=wp.vec3),
+    ref_body_quat: wp.array2d(dtype=wp.quat),
+    ref_local_q: wp.array2d(dtype=wp.quat),
+    column: int,
+    # Out:
+    obs_out: wp.array2d(dtype=float),
+):
+    """Writes one future frame's reference block (``reference_block_size(B)`` floats, the layout of the
+    next-frame block) from observation column ``column`` on, against the current character state."""
+    env = wp.tid()
+    root_p = body_pos[env, 0]
+    h_inv = heading_quat_inv(body_quat[env, 0])
+    write_reference_block(obs_out, env, column, h_inv, root_p, body_pos, local_q, ref_body_pos, ref_body_quat,
+                          ref_local_q)
 
 
 @wp.kernel

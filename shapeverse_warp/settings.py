@@ -180,6 +180,9 @@ class EnvConfig:
         seed: seed of the reset phases.
         use_graph: capture the whole step in one graph.
         observe_theta: append the env's θ to the observation (the θ-conditioned mode).
+        future_frames: policy frames k ≥ 2 after the current one whose reference (clip time t + k·dt) is
+            appended to the observation, one reference block each, after θ (DeepMimic/PHC-style future
+            frames; the next frame, k = 1, is always observed). Empty: off.
     """
 
     num_envs: int = 8
@@ -194,6 +197,7 @@ class EnvConfig:
     seed: int = 0
     use_graph: bool = True
     observe_theta: bool = False
+    future_frames: list[int] = field(default_factory=list)
 
 
 @dataclass

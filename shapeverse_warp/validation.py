@@ -224,6 +224,20 @@ def _unit(name, value):
         text(name, value)
 
 
+FUTURE_FRAME_MAX = 120
+"""Farthest future reference frame [policy frames] (``env.future_frames``; 2 s at the default 60 Hz)."""
+FUTURE_FRAMES_MAX = 8
+"""Most future reference frames in the observation (each adds a reference block of 199 floats)."""
+
+
+def future_frames(name, value):
+    """A list of at most 8 strictly increasing frame offsets in [2, 120] (k = 1 is always observed)."""
+    sequence(integer(2, FUTURE_FRAME_MAX), min_length=0, max_length=FUTURE_FRAMES_MAX)(name, value)
+    for i in range(1, len(value)):
+        if value[i] <= value[i - 1]:
+            _fail(name, value, f"must be strictly increasing ({name}[{i}] = {value[i]} follows {value[i - 1]})")
+
+
 AXES = ("x", "y", "z", "-x", "-y", "-z")
 
 
@@ -268,6 +282,7 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "pelvis_fraction": number(0.0, 1.0), "head_fraction": number(0.0, 1.0), "contact_height": number(0.0, 0.5),
         "tracking_threshold": positive(100.0), "velocity_bound": positive(1e6), "random_start": boolean,
         "seed": integer(0, SEED_MAX), "use_graph": boolean, "observe_theta": boolean,
+        "future_frames": future_frames,
     },
     "ppo": {
         "num_steps_per_env": integer(1, 100_000), "num_learning_epochs": integer(1, 1000),

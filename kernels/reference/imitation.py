@@ -49,6 +49,21 @@ def observation(shape_state, clip_duration, body_pos, body_quat, body_lin_vel, b
         shape_state[np.arange(env_count) % shape_state.shape[0]],
         np.sin(2.0 * np.pi * phase)[:, None],
         np.cos(2.0 * np.pi * phase)[:, None],
+        _reference_block(h_inv, body_pos, local_q, ref_body_pos, ref_body_quat, ref_local_q),
+    ]
+    return np.concatenate(parts, axis=1)
+
+
+def reference_block_size(body_count: int) -> int:
+    """Floats of one reference block (root, joints, bodies; independent count of the documented layout)."""
+    return 1 + 6 + 3 + (6 + 3) * (body_count - 1)
+
+
+def _reference_block(h_inv, body_pos, local_q, ref_body_pos, ref_body_quat, ref_local_q):
+    env_count, body_count = body_pos.shape[:2]
+    root_p = body_pos[:, 0]
+    h_inv_b = np.broadcast_to(h_inv[:, None], (env_count, body_count - 1, 4))
+    parts = [
         ref_body_pos[:, 0, 2:3],
         quat_to_tan_norm(quat_mul(h_inv, ref_body_quat[:, 0])),
         quat_rotate(h_inv, ref_body_pos[:, 0] - root_p),
@@ -56,6 +71,14 @@ def observation(shape_state, clip_duration, body_pos, body_quat, body_lin_vel, b
         quat_rotate(h_inv_b, ref_body_pos[:, 1:] - body_pos[:, 1:]).reshape(env_count, -1),
     ]
     return np.concatenate(parts, axis=1)
+
+
+def future_reference(body_pos, body_quat, local_q, ref_body_pos, ref_body_quat, ref_local_q):
+    """Twin of ``future_reference_kernel``: returns the reference block of one future frame,
+    shape (N, reference_block_size(B)) (the columns the kernel writes from ``column`` on)."""
+    body_pos = np.asarray(body_pos, dtype=np.float64)
+    return _reference_block(heading_quat_inv(body_quat[:, 0]), body_pos, local_q, ref_body_pos, ref_body_quat,
+                            ref_local_q)
 
 
 def reward(weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, end_effectors, body_pos, body_quat,

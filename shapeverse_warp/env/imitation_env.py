@@ -9,11 +9,12 @@ retargeting kernel) on the simulation device; torch sees zero-copy views of the 
 3. substeps (PD torques every substep, solver) from ``state`` into ``state_next``, copied back into
    ``state`` (the env owns the state pair and the one graph);  4. clip time += dt;  5. canonical state read
    back;  6. reward terms;
-7. termination;  8. reference at the next frame (the step's one evaluation of every env) -> final
-   observation (before reset, for time-out bootstrapping); invalid envs' reward and final observation
-   zeroed;
+7. termination;  8. reference at the next frame and at every future frame of ``env.future_frames`` (the
+   step's one evaluation of every env) -> final observation (before reset, for time-out bootstrapping);
+   invalid envs' reward and final observation zeroed;
 9. reset of done envs at a random clip phase (reference state initialization), state written;
-10. reference at the next frame for the reset envs only (the others keep step 8's) -> observation.
+10. reference at the next and future frames for the reset envs only (the others keep step 8's) ->
+    observation.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState
 from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, SimConfig
 from shapeverse_warp.sim.graph import FrameGraph
 from shapeverse_warp.sim.world import CharacterWorlds
+from shapeverse_warp.validation import future_frames as check_future_frames
 
 __all__ = ["REWARD_COLUMN", "REWARD_TERMS", "TERMINATION_CAUSES", "EnvConfig", "ImitationEnv", "RewardConfig",
            "shape_features", "shape_state", "theta_of"]
@@ -85,6 +87,7 @@ class ImitationEnv:
             raise ConfigError(f"env.num_envs: must be >= 1, got {env_cfg.num_envs}")
         if bodies.count != env_cfg.num_envs:
             raise ConfigError(f"env.num_envs is {env_cfg.num_envs} but {bodies.count} bodies were given")
+        check_future_frames("env.future_frames", list(env_cfg.future_frames))
         self.cfg = env_cfg
         self.reward_cfg = reward_cfg
         self.wp_device = wp.get_device(device)
@@ -109,7 +112,13 @@ class ImitationEnv:
         self._setup_actions(types, control_cfg)
         body_count = skeleton.BODY_COUNT
         self.shape_size = 2 * body_count
-        self.num_obs = ki.observation_size(body_count, self.shape_size) + int(bool(env_cfg.observe_theta))
+        self.future_frames = tuple(int(k) for k in env_cfg.future_frames)
+        base_obs = ki.observation_size(body_count, self.shape_size) + int(bool(env_cfg.observe_theta))
+        block = ki.reference_block_size(body_count)
+        # First observation column of each future frame's reference block (after θ: earlier layouts keep
+        # their columns, and a warm start pads the new ones with zero weights).
+        self._future_columns = tuple(base_obs + i * block for i in range(len(self.future_frames)))
+        self.num_obs = base_obs + block * len(self.future_frames)
         self._theta_probability = float(reward_cfg.theta_sample_probability)
 
         dev = self.wp_device
@@ -139,6 +148,9 @@ class ImitationEnv:
         self.ref_now = ReferenceState.allocate(n, dev)
         self.ref_next = ReferenceState.allocate(n, dev)
         self._next_time = wp.zeros(n, dtype=float, device=dev)
+        # Reference at clip time + k·dt for each k of ``future_frames`` (evaluated with ``ref_next``).
+        self.ref_future = [ReferenceState.allocate(n, dev) for _ in self.future_frames]
+        self._future_time = wp.zeros(n, dtype=float, device=dev)
         self._root_pos = wp.zeros(n, dtype=wp.vec3, device=dev)
         self._root_vel = wp.zeros(n, dtype=wp.vec3, device=dev)
         sim = self.sim
@@ -242,14 +254,26 @@ class ImitationEnv:
             device=self.wp_device,
         )
         if self.cfg.observe_theta:
-            wp.launch(ki.theta_observation_kernel, dim=self.num_envs, inputs=[self._theta, self.num_obs - 1],
+            column = ki.observation_size(skeleton.BODY_COUNT, self.shape_size)
+            wp.launch(ki.theta_observation_kernel, dim=self.num_envs, inputs=[self._theta, column],
+                      outputs=[out], device=self.wp_device)
+        for column, ref in zip(self._future_columns, self.ref_future, strict=True):
+            wp.launch(ki.future_reference_kernel, dim=self.num_envs,
+                      inputs=[self.sim.body_pos, self.sim.body_quat, self.sim.local_q, ref.body_pos, ref.body_quat,
+                              ref.joint_q, column],
                       outputs=[out], device=self.wp_device)
 
     def _evaluate_next(self, mask=None):
-        """Reference at the next frame (clip time + dt) into ``ref_next`` (only the envs of ``mask``)."""
+        """Reference at the next frame (clip time + dt) into ``ref_next`` and at each future frame (clip time
+        + k·dt) into ``ref_future`` (only the envs of ``mask``). Looping clips wrap, others clamp, as
+        ``ReferenceMotion.evaluate`` does for any clip time."""
         wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[self.frame_dt, self.ref_time],
                   outputs=[self._next_time], device=self.wp_device)
         self.reference.evaluate(self._next_time, self.ref_next, mask)
+        for k, ref in zip(self.future_frames, self.ref_future, strict=True):
+            wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[k * self.frame_dt, self.ref_time],
+                      outputs=[self._future_time], device=self.wp_device)
+            self.reference.evaluate(self._future_time, ref, mask)
 
     def _launch_reset(self, mask):
         """Reset masked envs at a new phase: reference state initialization, masked, on device."""
