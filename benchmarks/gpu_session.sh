@@ -64,8 +64,8 @@ fi
 
 before_tree() {
   # An earlier commit exported to .whl/before (git archive <commit> shapeverse_warp kernels benchmarks conf ...),
-  # carried in this call; BEFORE_COMMIT names it in the records.
-  [[ -d .whl/before/shapeverse_warp ]] || return 1
+  # carried in this call; BEFORE_COMMIT names it in the records; BEFORE=0 skips it.
+  [[ ${BEFORE:-1} == 1 && -d .whl/before/shapeverse_warp ]] || return 1
   ln -sfn ../kernels .whl/before/shapeverse_warp/kernels
 }
 if [[ $what == levers ]]; then
