@@ -14,6 +14,10 @@
 # earlier commit's), theta (θ-conditioned training from the shipped policy,
 # the policy returned in $OUT), theta_eval (that policy on 50 unseen random bodies; needs theta first).
 #
+# Staging: each device call carries one wheel part plus the project's tree (64 MiB in all); after
+# ../shared/tools/gpu-wheels.sh, `python benchmarks/wheel_parts.py` moves and cuts files so every part fits
+# beside the tree (the shipped policies make it ~9 MB) and prints the order to stage them in.
+#
 # Notes for that machine: it has no package index, and an editable install through its own setuptools does
 # not map kernels/ onto shapeverse_warp.kernels, so the script puts the source tree on PYTHONPATH with a
 # symlink instead. hydra 1.3 needs antlr4-python3-runtime 4.9.3, which PyPI has only as an sdist, so the

@@ -1,0 +1,56 @@
+"""benchmarks/wheel_parts.py: every part folder ends within the budget, and joining the pieces of a split wheel
+in the order the last part's ``cat <wheel>.part*`` uses gives back the original bytes."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+from wheel_parts import folder_bytes, part_folders, rebalance  # noqa: E402
+
+WHEEL = "warp_lang-1.0-py3-none-any.whl"
+
+
+def _layout(tmp_path, pieces, wheels):
+    """Part folders p1.. with the given split-wheel pieces (bytes) and whole wheels; LAST in the last one."""
+    rng = np.random.default_rng(0)
+    original = rng.integers(0, 256, size=sum(pieces), dtype=np.uint8).tobytes()
+    offset = 0
+    for k, size in enumerate(pieces):
+        folder = tmp_path / f"p{k + 1}"
+        folder.mkdir()
+        (folder / "stage.sh").write_text("#!/bin/sh\n")
+        (folder / f"{WHEEL}.part{k:02d}").write_bytes(original[offset: offset + size])
+        offset += size
+        for name, wheel_size in wheels.get(k + 1, []):
+            (folder / name).write_bytes(b"w" * wheel_size)
+    (tmp_path / f"p{len(pieces)}" / "LAST").write_text("")
+    return original
+
+
+def _joined(whl):
+    pieces = sorted((p for folder in part_folders(whl) for p in folder.glob(f"{WHEEL}.part*")), key=lambda p: p.name)
+    return b"".join(p.read_bytes() for p in pieces)
+
+
+@pytest.mark.parametrize("budget", [700, 420, 300])
+def test_rebalanced_parts_fit_and_join_to_the_same_wheel(tmp_path, budget):
+    original = _layout(tmp_path, [600, 600, 300], {3: [("a.whl", 80), ("b.whl", 150)]})
+    rebalance(tmp_path, budget)
+    folders = part_folders(tmp_path)
+    assert all(folder_bytes(f) <= budget for f in folders), [(f.name, folder_bytes(f)) for f in folders]
+    assert _joined(tmp_path) == original
+    assert (folders[-1] / "LAST").exists() and sum((f / "LAST").exists() for f in folders) == 1
+    assert {p.name for f in folders for p in f.glob("*.whl")} == {"a.whl", "b.whl"}
+    if budget == 300:  # 1,730 bytes cannot fit in three folders of 300: new ones were made, each with stage.sh
+        assert len(folders) > 3 and all((f / "stage.sh").exists() for f in folders)
+
+
+def test_parts_within_the_budget_are_left_alone(tmp_path):
+    original = _layout(tmp_path, [100, 100], {})
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    rebalance(tmp_path, 1000)
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    assert _joined(tmp_path) == original
