@@ -36,7 +36,7 @@ class SimConfig:
             filtered either way.
         revolute_as_spherical: make knees, elbows and toes ball joints.
         nconmax: contacts per world (None: sized from the self-collision pairs, ``sim.world.CAPACITY``).
-        njmax: constraint rows per world (None: sized from the self-collision pairs).
+        njmax: constraint rows per world (None: sized from the self-collision pairs, in proportion to nconmax).
         use_graph: let callers capture a frame (physics, or the env's whole step) in one Warp graph (CUDA; CPU too
             where Warp supports it).
     """

@@ -289,7 +289,7 @@ class CharacterWorlds:
     def _make_solver(self):
         newton = self._newton
         # MuJoCo-Warp reports an overflow (and drops contacts) when nconmax/njmax are too small; its kernels
-        # run over the whole capacity, so it is sized to what is used (CAPACITY).
+        # run over the whole capacity, so it is sized to what is used (CAPACITY; rows grow with the contacts).
         default_contacts, default_rows = CAPACITY[self.cfg.self_collision_pairs if self.cfg.self_collision else "limbs"]
         contacts_per_world = self.cfg.nconmax or default_contacts
         common = dict(
@@ -305,7 +305,8 @@ class CharacterWorlds:
         if self.cfg.solver == "mujoco_c":
             return newton.solvers.SolverMuJoCo(self.model, use_mujoco_cpu=True, **common)
         return newton.solvers.SolverMuJoCo(
-            self.model, nconmax=contacts_per_world, njmax=self.cfg.njmax or default_rows, **common
+            self.model, nconmax=contacts_per_world,
+            njmax=self.cfg.njmax or default_rows * contacts_per_world // default_contacts, **common
         )
 
     # ------------------------------------------------------------------ per-world parameters
