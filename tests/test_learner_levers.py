@@ -154,18 +154,23 @@ def test_tf32_flag_follows_the_config_on_cuda(device):
 
 
 # ------------------------------------------------------------------------------------- graph rollout
-def test_sync_free_sampling_draws_the_same_actions():
+def test_sampling_draws_what_torch_normal_draws():
+    """act() samples μ + σ·ε without torch.normal's host check: the same actions as Normal.sample for the
+    same generator state, and the distribution's own log-probability of them."""
     torch.manual_seed(0)
     policy = ActorCritic(5, 4, [16], [16], init_noise_std=0.4)
     with torch.no_grad():
         policy.log_std.copy_(torch.tensor([-1.0, 0.0, 0.5, -0.2]))
     obs = torch.randn(37, 5)
+    dist = policy.distribution(obs)
     torch.manual_seed(11)
-    expected = policy.act(obs)
+    expected = dist.sample()
     torch.manual_seed(11)
-    got = policy.act(obs, sync_free=True)
-    for name, a, b in zip(("actions", "log_probs", "mean", "std"), got, expected):
-        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+    actions, log_probs, mean, std = policy.act(obs)
+    torch.testing.assert_close(actions, expected, rtol=0, atol=0)
+    torch.testing.assert_close(log_probs, dist.log_prob(expected).sum(-1), rtol=0, atol=0)
+    torch.testing.assert_close(mean, dist.mean, rtol=0, atol=0)
+    torch.testing.assert_close(std, dist.stddev, rtol=0, atol=0)
 
 
 def test_accumulate_moments_is_the_normalizers_arithmetic():

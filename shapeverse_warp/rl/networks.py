@@ -75,26 +75,20 @@ class ActorCritic(nn.Module):
         # validate_args off: the argument checks read values back to the host (a sync per call).
         return Normal(mean, self.action_std.expand_as(mean), validate_args=False)
 
-    def act(self, obs: torch.Tensor, sync_free: bool = False
-            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Samples actions.
+    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Samples actions a = μ + σ·ε, ε = randn_like(μ).
 
-        Args:
-            obs: normalized observations (B, num_obs).
-            sync_free: draw a = μ + σ·ε with ε = randn_like(μ) instead of ``Normal.sample``. The values are
-                the same for the same generator state (``torch.normal`` computes ε·σ + μ from the same
-                standard normal draw), but ``torch.normal`` first checks σ ≥ 0 on the host, a device sync
-                that cannot be captured in a CUDA graph; this path has none.
+        That is the number ``Normal.sample`` (``torch.normal``) draws for the same generator state (tested on the
+        CPU; torch draws a standard normal and scales it in both), without
+        its check that σ ≥ 0, which reads a value back to the host: a device sync per rollout step, and one
+        a CUDA graph cannot capture (σ = exp(log σ) is positive anyway).
 
         Returns:
             actions (B, num_actions), their log-probability (B,), the mean (B, num_actions) and σ
             (B, num_actions) of the distribution they were drawn from (stored for the KL of the update).
         """
         dist = self.distribution(obs)
-        if sync_free:
-            actions = dist.mean + dist.stddev * torch.randn_like(dist.mean)
-        else:
-            actions = dist.sample()
+        actions = dist.mean + dist.stddev * torch.randn_like(dist.mean)
         return actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev
 
     def act_inference(self, obs: torch.Tensor) -> torch.Tensor:

@@ -388,12 +388,12 @@ class OnPolicyRunner:
         actions, log_probs, values, mean, std) and adds ``obs`` to the pending normalizer statistics.
 
         One function for the eager and the CUDA-graph rollout. With ``moments`` (ppo.graph_rollout) it is
-        graph-safe: sampling without a host sync (``ActorCritic.act(sync_free=True)``, the same values) and
+        graph-safe (``ActorCritic.act`` samples without a host sync either way):
         the statistics folded in place into ``moments`` (``accumulate_moments``, the same arithmetic as
         ``EmpiricalNormalizer.accumulate``), handed to the normalizer after the rollout."""
         policy = self.actor_critic
         obs_norm = self._normalize(obs)
-        actions, log_probs, mean, std = policy.act(obs_norm, sync_free=moments is not None)
+        actions, log_probs, mean, std = policy.act(obs_norm)
         values = policy.evaluate(obs_norm)
         if self.cfg.normalize_observations:
             if moments is None:
