@@ -11,6 +11,9 @@ defaults:
   - ppo: default
   - train: default
   - export: default
+  # How body shape acts on the walk: muscle (strength from fat-free mass and the rest, docs/PHYSIOLOGY.md) or
+  # similar (the earlier, dynamically similar pipeline): `physiology=similar`.
+  - physiology: muscle
   - _self_
 
 # Evaluation only: the checkpoint to load (`python evaluate.py checkpoint=PATH`).

@@ -195,6 +195,14 @@ def reward_kernel(
     body_mass: wp.array2d(dtype=float),
     body_com: wp.array2d(dtype=wp.vec3),
     end_effectors: wp.array(dtype=int),
+    effort_mode: int,
+    effort_k: float,
+    torque_limit: wp.array2d(dtype=float),
+    joint_weight: wp.array(dtype=float),
+    feet_mode: int,
+    lateral_freedom: float,
+    timing_scale: float,
+    rate: wp.array(dtype=float),
     # State in:
     body_pos: wp.array2d(dtype=wp.vec3),
     body_quat: wp.array2d(dtype=wp.quat),
@@ -216,10 +224,17 @@ def reward_kernel(
     * pose: exp(-scales[0] Σ_b angle(q̂_b⁻¹ q_b)²) over local joint rotations, the root's world rotation
       included (DeepMimic: joint rotations, so a root tilt is counted once, not once per body);
     * velocity: exp(-scales[1] Σ_b ‖ω̂_b − ω_b‖²), joint angular velocities (root: world);
-    * end effector: exp(-scales[2] Σ_e ‖p̂_e − p_e‖²), world positions of hands and feet;
+    * end effector: exp(-scales[2] Σ_e ‖d_e‖²) over hands and feet, with ``feet_mode`` 0 (``similar``)
+      d_e = p̂_e − p_e in the world frame, with ``feet_mode`` 1 (``heading``) the error of the positions
+      relative to the root, in the character's heading frame, d = H⁻¹((p̂_e − p̂_root) − (p_e − p_root)), its
+      lateral component reduced by the freedom θ·``lateral_freedom`` [m] (no cost inside it):
+      d_y ← sign(d_y) max(0, |d_y| − θ·lateral_freedom), so a body may place its feet wider or narrower;
     * com: exp(-scales[3] ‖ĉ − c‖²), whole-body COM (both from this body's masses);
-    * imitation R_i = Σ w_k r_k with weights[0..3];
-    * energy R_e = exp(-energy_k Σ_J ‖m_J τ_J‖²), J over actuated joints;
+    * timing: exp(-timing_scale (ρ − 1)²), ρ the env's clip rate this frame (1: the clip's own clock);
+    * imitation R_i = (Σ w_k r_k with weights[0..3]) · timing;
+    * energy, ``effort_mode`` 0 (``similar``, the paper's form): R_e = exp(-energy_k Σ_J ‖m_J τ_J‖²);
+      ``effort_mode`` 1 (``effort``): R_e = exp(-effort_k Σ_J w_J ‖τ_J / τ_max,J‖² / Σ_J w_J), the torque as
+      a fraction of what the joint can exert, per-joint weights ``joint_weight`` (B,); J over actuated joints;
     * total R = (1 − θ) R_i + θ R_e.
     """
     env = wp.tid()
@@ -228,6 +243,9 @@ def reward_kernel(
     pose_err = wp.float32(0.0)
     vel_err = wp.float32(0.0)
     energy = wp.float32(0.0)
+    effort = wp.float32(0.0)
+    weight_sum = wp.float32(0.0)
+    limit_row = env % torque_limit.shape[0]
     com = wp.vec3(0.0, 0.0, 0.0)
     ref_com = wp.vec3(0.0, 0.0, 0.0)
     total_mass = wp.float32(0.0)
@@ -240,24 +258,38 @@ def reward_kernel(
             dv = ref_local_ang_vel[env, b] - local_ang_vel[env, b]
             mt = subtree_mass[mass_row, b] * torque[env, b]
             energy += wp.dot(mt, mt)
+            limit = torque_limit[limit_row, b]
+            if limit > 0.0:
+                rel = torque[env, b] / limit
+                effort += joint_weight[b] * wp.dot(rel, rel)
+                weight_sum += joint_weight[b]
         vel_err += wp.dot(dv, dv)
         m = body_mass[mass_row, b]
         c_local = body_com[mass_row, b]
         com += m * (body_pos[env, b] + wp.quat_rotate(body_quat[env, b], c_local))
         ref_com += m * (ref_body_pos[env, b] + wp.quat_rotate(ref_body_quat[env, b], c_local))
         total_mass += m
+    th = theta[env % theta.shape[0]]
     ee_err = wp.float32(0.0)
+    h_inv = heading_quat_inv(body_quat[env, 0])
     for e in range(end_effectors.shape[0]):
         d = ref_body_pos[env, end_effectors[e]] - body_pos[env, end_effectors[e]]
+        if feet_mode != 0:
+            d = wp.quat_rotate(h_inv, d - (ref_body_pos[env, 0] - body_pos[env, 0]))
+            free = th * lateral_freedom
+            d = wp.vec3(d[0], wp.sign(d[1]) * wp.max(0.0, wp.abs(d[1]) - free), d[2])
         ee_err += wp.dot(d, d)
     dc = (ref_com - com) / total_mass
     r_pose = wp.exp(-scales[0] * pose_err)
     r_vel = wp.exp(-scales[1] * vel_err)
     r_ee = wp.exp(-scales[2] * ee_err)
     r_com = wp.exp(-scales[3] * wp.dot(dc, dc))
-    r_imitation = weights[0] * r_pose + weights[1] * r_vel + weights[2] * r_ee + weights[3] * r_com
+    drate = rate[env] - 1.0
+    r_timing = wp.exp(-timing_scale * drate * drate)
+    r_imitation = (weights[0] * r_pose + weights[1] * r_vel + weights[2] * r_ee + weights[3] * r_com) * r_timing
     r_energy = wp.exp(-energy_k * energy)
-    th = theta[env % theta.shape[0]]
+    if effort_mode != 0:
+        r_energy = wp.exp(-effort_k * effort / wp.max(weight_sum, 1.0e-9))
     total = (1.0 - th) * r_imitation + th * r_energy
     terms_out[env, 0] = r_pose
     terms_out[env, 1] = r_vel
@@ -267,6 +299,7 @@ def reward_kernel(
     terms_out[env, 5] = r_energy
     terms_out[env, 6] = th
     terms_out[env, 7] = total
+    terms_out[env, 8] = r_timing
     reward_out[env] = total
 
 
@@ -359,14 +392,16 @@ def advance_time_kernel(
     # Model:
     frame_dt: float,
     # State in:
+    rate: wp.array(dtype=float),
     time_in: wp.array(dtype=float),
     # Out:
     time_out: wp.array(dtype=float),
     episode_length_out: wp.array(dtype=int),
 ):
-    """Advances the clip time of every env by one frame and counts the episode length."""
+    """Advances the clip time of every env by one frame at its clip rate (``rate · frame_dt``) and counts the
+    episode length."""
     env = wp.tid()
-    time_out[env] = time_in[env] + frame_dt
+    time_out[env] = time_in[env] + rate[env] * frame_dt
     episode_length_out[env] = episode_length_out[env] + 1
 
 
@@ -476,13 +511,68 @@ def offset_time_kernel(
     # Model:
     offset: float,
     # State in:
+    rate: wp.array(dtype=float),
     time_in: wp.array(dtype=float),
     # Out:
     time_out: wp.array(dtype=float),
 ):
-    """time_out = time_in + offset [s] (the clip time of the next frame)."""
+    """time_out = time_in + rate · offset [s] (the clip time of the next frame at the env's clip rate)."""
     env = wp.tid()
-    time_out[env] = time_in[env] + offset
+    time_out[env] = time_in[env] + rate[env] * offset
+
+
+@wp.kernel
+def rate_from_action_kernel(
+    # Model:
+    column: int,
+    rate_scale: float,
+    rate_min: float,
+    rate_max: float,
+    action_clip: float,
+    # State in:
+    actions: wp.array2d(dtype=float),
+    # Out:
+    rate_out: wp.array(dtype=float),
+):
+    """The clip rate chosen by the policy: ρ = clamp(1 + rate_scale · clip(a), rate_min, rate_max), a the
+    action in ``column`` (the last one, after the joint offsets)."""
+    env = wp.tid()
+    a = wp.clamp(actions[env, column], -action_clip, action_clip)
+    rate_out[env] = wp.clamp(1.0 + rate_scale * a, rate_min, rate_max)
+
+
+@wp.kernel
+def reset_rate_kernel(
+    # State in:
+    done: wp.array(dtype=int),
+    # Out:
+    rate_out: wp.array(dtype=float),
+):
+    """Envs that reset start at the clip's own rate (ρ = 1)."""
+    env = wp.tid()
+    if done[env] != 0:
+        rate_out[env] = 1.0
+
+
+@wp.kernel
+def scale_reference_velocity_kernel(
+    # State in:
+    rate: wp.array(dtype=float),
+    mask: wp.array(dtype=int),
+    # Out:
+    body_lin_vel_out: wp.array2d(dtype=wp.vec3),
+    body_ang_vel_out: wp.array2d(dtype=wp.vec3),
+    joint_ang_vel_out: wp.array2d(dtype=wp.vec3),
+):
+    """Reference velocities of a clip played at rate ρ: ρ times the clip's (masked envs, in place; call once
+    after each evaluation)."""
+    env, b = wp.tid()
+    if mask[env] == 0:
+        return
+    r = rate[env]
+    body_lin_vel_out[env, b] = r * body_lin_vel_out[env, b]
+    body_ang_vel_out[env, b] = r * body_ang_vel_out[env, b]
+    joint_ang_vel_out[env, b] = r * joint_ang_vel_out[env, b]
 
 
 @wp.kernel

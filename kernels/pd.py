@@ -24,7 +24,9 @@ axis to ``±torque_limit``.
 
 Damping can be left to the solver (``damping_in_solver = 1``): MuJoCo's implicit integrator then applies
 ``−kd·ω`` as joint damping (stable for any kd, where an explicit kd above ``0.5·I/dt`` diverges), the kernel
-writes only the spring part to ``joint_f``, and still reports the total ``τ`` for the energy reward.
+writes only the spring part to ``joint_f``, and still reports the total ``τ`` for the energy reward. With the
+total clamped, ``joint_f`` carries ``clamp(τ) + kd·ω``, so that after the solver's ``−kd·ω`` the joint feels the
+clamped total (to first order in the substep's change of ``ω``).
 
 Per-world layout: joint coordinates and DOFs of world ``w`` start at ``w * coord_count`` and
 ``w * dof_count``; inside a world, body ``b``'s joint starts at ``coord_start[b]`` / ``dof_start[b]``.
@@ -68,6 +70,7 @@ def pd_joint_torque(
     kd: wp.array2d(dtype=float),
     torque_limit: wp.array2d(dtype=float),
     damping_in_solver: int,
+    clamp_total: int,
     joint_q: wp.array(dtype=float),
     joint_qd: wp.array(dtype=float),
     ref_q: wp.quat,
@@ -99,8 +102,15 @@ def pd_joint_torque(
         q_target = quat_from_rotvec(wp.vec3(wp.clamp(target_rotvec[0], limit_lower[0], limit_upper[0]),
                                             wp.clamp(target_rotvec[1], limit_lower[1], limit_upper[1]),
                                             wp.clamp(target_rotvec[2], limit_lower[2], limit_upper[2])))
-        spring = clamp_vec3(gain_p * spherical_error(q, q_target) + feedforward, limit) + gain_d * ref_vel
-        tau = spring - gain_d * omega
+        push = gain_p * spherical_error(q, q_target) + feedforward
+        tau = wp.vec3(0.0, 0.0, 0.0)
+        spring = wp.vec3(0.0, 0.0, 0.0)
+        if clamp_total != 0:
+            tau = clamp_vec3(push + gain_d * (ref_vel - omega), limit)
+            spring = tau + gain_d * omega
+        else:
+            spring = clamp_vec3(push, limit) + gain_d * ref_vel
+            tau = spring - gain_d * omega
         applied = tau
         if damping_in_solver != 0:
             applied = spring
@@ -110,8 +120,14 @@ def pd_joint_torque(
     elif jtype == JOINT_REVOLUTE:
         angle_target = wp.clamp(ref_angle + action[world, body][0], limit_lower[0], limit_upper[0])
         hinge_push = gain_p * (angle_target - joint_q[qs]) + feedforward[0]
-        hinge_spring = wp.clamp(hinge_push, -limit, limit) + gain_d * ref_vel[0]
-        hinge_tau = hinge_spring - gain_d * joint_qd[ds]
+        hinge_tau = wp.float32(0.0)
+        hinge_spring = wp.float32(0.0)
+        if clamp_total != 0:
+            hinge_tau = wp.clamp(hinge_push + gain_d * (ref_vel[0] - joint_qd[ds]), -limit, limit)
+            hinge_spring = hinge_tau + gain_d * joint_qd[ds]
+        else:
+            hinge_spring = wp.clamp(hinge_push, -limit, limit) + gain_d * ref_vel[0]
+            hinge_tau = hinge_spring - gain_d * joint_qd[ds]
         hinge_applied = hinge_tau
         if damping_in_solver != 0:
             hinge_applied = hinge_spring
@@ -162,6 +178,7 @@ def pd_torque_kernel(
     kd: wp.array2d(dtype=float),
     torque_limit: wp.array2d(dtype=float),
     damping_in_solver: int,
+    clamp_total: int,
     # State in:
     joint_q: wp.array(dtype=float),
     joint_qd: wp.array(dtype=float),
@@ -185,13 +202,14 @@ def pd_torque_kernel(
     """PD toward the reference (blended between the previous frame's and this frame's by ``blend``) plus the
     action, clamped into the joint limits (B,), with damping toward the reference joint velocity (N, B)
     [rad/s] and a feed-forward torque (N, B) (gravity compensation, or zeros):
-    ``τ = clamp(kp·e + τ_ff) + kd·(ω_ref − ω)`` (zero velocities: plain PD, damping toward rest)."""
+    ``τ = clamp(kp·e + τ_ff) + kd·(ω_ref − ω)``, or with ``clamp_total`` ``τ = clamp(kp·e + τ_ff + kd·(ω_ref − ω))``
+    (zero velocities: plain PD, damping toward rest)."""
     world, body = wp.tid()
     q_ref, angle_ref, vel_ref = blended_reference(world, body, ref_joint_q, ref_joint_angle, ref_joint_vel,
                                                   prev_joint_q, prev_joint_angle, prev_joint_vel, prev_valid, blend,
                                                   frame_dt)
     pd_joint_torque(world, body, joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
-                    damping_in_solver, joint_q, joint_qd, q_ref, angle_ref, vel_ref, limit_lower[body],
+                    damping_in_solver, clamp_total, joint_q, joint_qd, q_ref, angle_ref, vel_ref, limit_lower[body],
                     limit_upper[body], feedforward[world, body], action, joint_f_out, torque_out)
 
 

@@ -35,7 +35,14 @@ class BodySchema:
     mass, bmi, gender, name; env i gets ``bodies[i % len(bodies)]``. ``base``: the base body B (θ = 0).
     ``random_count``: that many bodies drawn uniformly from the shape space (β0, β1 in ±``random_beta_max``,
     male and female alternating, seeded by ``random_seed``) join ``bodies``; the listed bodies are repeated
-    so they keep ``preset_fraction`` of the envs (see :func:`shapeverse_warp.body.select.population_specs`)."""
+    so they keep ``preset_fraction`` of the envs (see :func:`shapeverse_warp.body.select.population_specs`).
+
+    Geometry of the simulated capsules (:func:`shapeverse_warp.body.tissue.adjust_geometry`): ``thigh_tissue``
+    [m per BMI unit above ``bmi_threshold``] of soft tissue on the thighs, so heavy thighs meet in the walk;
+    ``straighten_legs``: remove the fitted mesh's frontal leg splay (the clip's rest pose has the legs
+    straight down; the splay widened every reference step); ``rest_overlap``: ``per_body`` shrinks, in each
+    body alone, the capsules of a colliding pair that overlap at rest (the pair stays on everywhere), ``batch``
+    switches such a pair off in every world (the earlier behaviour)."""
 
     bodies: list[Any] = field(default_factory=lambda: ["base"])
     base: Any = "base"
@@ -43,6 +50,10 @@ class BodySchema:
     random_beta_max: float = 3.0
     random_seed: int = 0
     preset_fraction: float = 0.25
+    thigh_tissue: float = 0.003
+    bmi_threshold: float = 22.0
+    straighten_legs: bool = True
+    rest_overlap: str = "per_body"
 
 
 @dataclass

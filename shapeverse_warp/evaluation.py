@@ -86,7 +86,7 @@ def rollout_policy(env, policy, frame_count: int) -> Rollout:
 
     stack = {k: np.stack(v) for k, v in record.items()}
     term_arr = np.stack(terms)
-    return Rollout(
+    rollout = Rollout(
         fps=1.0 / env.frame_dt,
         bodies=env.bodies,
         body_pos=stack["pos"],
@@ -101,7 +101,18 @@ def rollout_policy(env, policy, frame_count: int) -> Rollout:
         joint_velocity=stack["ang_vel"],
         reward_terms={name: term_arr[:, :, i] for i, name in enumerate(REWARD_TERMS)},
         done=stack["done"],
+        torque_limit=_torque_limit(env),
     )
+    return rollout
+
+
+def _torque_limit(env) -> np.ndarray | None:
+    """The PD torque limit per env and bone [N m], shape (N, B) (0 for the root); None for an env without
+    one (a controller without a strength model)."""
+    limit = getattr(getattr(env, "control", None), "torque_limit", None)
+    if limit is None:
+        return None
+    return np.asarray(limit.numpy() if hasattr(limit, "numpy") else limit, dtype=np.float32).copy()
 
 
 def reference_rollout(env, body: int, seconds: float) -> Rollout:

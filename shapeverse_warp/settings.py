@@ -81,13 +81,42 @@ JOINT_GROUP = {
 }
 
 
+# Strength per kg of fat-free mass [N m / kg FFM] by strength joint (``body.strength.STRENGTH_JOINT``), the
+# ``muscle`` strength model's torque limits τ_max = s_J · FFM. Legs (hip, knee, ankle) anchored on the walk by
+# scripts/calibrate_physiology.py --anchor (shipped population policy, similar physics, 5 s from clip time 0,
+# CPU): the 97.5th percentile of the heaviest preset's (large_1, FFM 52.3 kg) joint torque, so the heaviest body
+# meets its leg limits in the walk. The trunk, arms, neck and toes keep the earlier anchor (the base body's
+# limits of DEFAULT_GAINS, base FFM 55.86 kg) scaled by FFM: the walk is carried by the legs. docs/PHYSIOLOGY.md.
+DEFAULT_STRENGTH_PER_FFM = {
+    "hip": 3.163, "knee": 2.18, "ankle": 3.129, "toe": 1.43, "spine": 8.95, "neck": 2.69,
+    "collar": 3.58, "shoulder": 3.58, "elbow": 3.58, "wrist": 1.07,
+}
+
+STRENGTH_MODELS = ("muscle", "similar")
+
+# Weights w_J of the ``effort`` energy term by strength joint: the legs carry the walk, so they carry the term
+# (docs/REWARD.md: with these weights the legs hold ≥ 30 % of Σ w_J ‖τ_J/τ_max‖² in the walk).
+DEFAULT_EFFORT_WEIGHTS = {
+    "hip": 1.0, "knee": 1.0, "ankle": 1.0, "toe": 0.1, "spine": 0.5, "neck": 0.1,
+    "collar": 0.1, "shoulder": 0.2, "elbow": 0.1, "wrist": 0.05,
+}
+
+
 @dataclass
 class ControlConfig:
     """PD control settings (hydra group ``control``).
 
     Attributes:
-        gains: group -> (kp, kd, torque_limit) for the base body; groups in ``JOINT_GROUP``.
-        scale_with_subtree_mass: scale kp, kd and limits per joint by m_J / m_J(base body).
+        gains: group -> (kp, kd, torque_limit) for the base body; groups in ``JOINT_GROUP`` (the limit is used by
+            the ``similar`` strength model only).
+        scale_with_subtree_mass: scale kp, kd (and, with ``similar`` strength, the limits) per joint by
+            m_J / m_J(base body).
+        strength: the torque limits. ``muscle``: τ_max = s_J · FFM (fat-free mass from height, mass and gender;
+            ``body.strength``), the limit applied to the whole PD torque, damping included: a heavy body is
+            stronger in absolute terms and weaker for its weight. ``similar``: the limits scale with m_J like
+            the gains (every body equally strong for its weight) and clamp only the spring part.
+        strength_per_ffm: s_J [N m per kg of FFM] by strength joint (hip, knee, ankle, toe, spine, neck, collar,
+            shoulder, elbow, wrist); entries override ``DEFAULT_STRENGTH_PER_FFM``.
         damping_in_solver: apply the kd term as implicit joint damping in the solver (stable for any kd)
             instead of explicitly in joint_f; the reported torque includes it either way.
         action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
@@ -104,6 +133,8 @@ class ControlConfig:
 
     gains: dict | None = None
     scale_with_subtree_mass: bool = True
+    strength: str = "muscle"
+    strength_per_ffm: dict | None = None
     damping_in_solver: bool = True
     action_scale: float = 0.5
     action_clip: float = 1.0
@@ -122,6 +153,20 @@ class ControlConfig:
                 gains[name] = tuple(float(v) for v in value)
         return gains
 
+    def strength_table(self) -> dict:
+        """s_J [N m per kg of FFM] by strength joint, the defaults with ``strength_per_ffm`` applied."""
+        if self.strength not in STRENGTH_MODELS:
+            raise ConfigError(f"control.strength: expected one of {list(STRENGTH_MODELS)}, got {self.strength!r}")
+        table = dict(DEFAULT_STRENGTH_PER_FFM)
+        for name, value in (self.strength_per_ffm or {}).items():
+            if name not in DEFAULT_STRENGTH_PER_FFM:
+                raise ConfigError(f"control.strength_per_ffm: unknown joint {name!r}; joints: "
+                                  f"{sorted(DEFAULT_STRENGTH_PER_FFM)}")
+            if not float(value) > 0.0:
+                raise ConfigError(f"control.strength_per_ffm.{name}: must be > 0, got {value}")
+            table[name] = float(value)
+        return table
+
 
 @dataclass
 class RewardConfig:
@@ -138,6 +183,25 @@ class RewardConfig:
         theta_sample_probability: the θ-conditioned mode's distribution: at every reset an env's θ is,
             with this probability, a uniform draw in [0, 1), else its body's shape θ (0: always the shape
             θ). Use with ``env.observe_theta`` so the policy knows the trade-off it is rewarded for.
+        theta_mode: how a body's θ follows from its shape. ``need``: from what the body lacks, girth above the
+            base body and strength below it, θ = min(theta_max, theta_scale · (max(0, β1 − β1_base)
+            + theta_strength_scale · max(0, 1 − s))), s = FFM/(M·L) relative to the base body
+            (``body.strength.relative_strength``); a thin or strong body keeps θ ≈ 0. ``similar``: the paper's
+            distance θ = min(theta_max, theta_scale · ‖β − β_base‖), the same for thin and heavy bodies.
+        theta_strength_scale: weight of the strength deficit in the ``need`` θ (in units of β1).
+        energy: the form of R_e. ``effort``: R_e = exp(−effort_k Σ_J w_J ‖τ_J / τ_max,J‖² / Σ_J w_J), the torque
+            as a fraction of what the joint can exert (every body feels it, whatever its mass), per-joint
+            weights ``effort_weights``. ``similar``: the paper's R_e = exp(−energy_k Σ_J ‖m_J τ_J‖²) with one k.
+        effort_k: k of the ``effort`` form (dimensionless); calibrated so that the presets' mean R_e at θ = 0
+            lies in 0.3–0.7 (scripts/calibrate_effort.py, docs/REWARD.md).
+        effort_weights: w_J by strength joint (``body.strength.STRENGTH_JOINT``); entries override
+            ``DEFAULT_EFFORT_WEIGHTS``.
+        feet: how the end-effector term judges hands and feet. ``heading``: their positions relative to the root
+            in the character's heading frame, the lateral error free up to θ·``lateral_freedom`` (a body may
+            choose its step width). ``similar``: world positions, no freedom.
+        lateral_freedom: lateral end-effector error [m] without cost at θ = 1 (``heading`` feet).
+        timing_scale: the imitation reward's cost of playing the clip at another rate ρ, a factor
+            exp(−timing_scale (ρ − 1)²) on R_i (with ``env.timing: free``; 4.7: ρ = 0.85 costs 10 %).
     """
 
     weights: tuple = (0.65, 0.1, 0.15, 0.1)
@@ -148,6 +212,29 @@ class RewardConfig:
     theta_scale: float = 0.1
     theta_max: float = 0.5
     theta_sample_probability: float = 0.0
+    theta_mode: str = "need"
+    theta_strength_scale: float = 4.0
+    energy: str = "effort"
+    # Measured by scripts/calibrate_physiology.py control.strength=muscle reward.energy=effort (shipped population
+    # policy, the five presets, 5 s, CPU): mean E = 0.0903, k = ln 2 / mean = 7.68; mean R_e 0.42-0.65 per preset,
+    # legs 96-97 % of Σ w_J ‖τ_J/τ_max‖² (docs/REWARD.md).
+    effort_k: float = 7.7
+    effort_weights: dict | None = None
+    feet: str = "heading"
+    lateral_freedom: float = 0.1
+    timing_scale: float = 4.7
+
+    def joint_weights(self) -> dict:
+        """w_J by strength joint, the defaults with ``effort_weights`` applied."""
+        weights = dict(DEFAULT_EFFORT_WEIGHTS)
+        for name, value in (self.effort_weights or {}).items():
+            if name not in DEFAULT_EFFORT_WEIGHTS:
+                raise ConfigError(f"reward.effort_weights: unknown joint {name!r}; joints: "
+                                  f"{sorted(DEFAULT_EFFORT_WEIGHTS)}")
+            if not float(value) >= 0.0:
+                raise ConfigError(f"reward.effort_weights.{name}: must be >= 0, got {value}")
+            weights[name] = float(value)
+        return weights
 
     def validate(self):
         if len(self.weights) != 4 or len(self.scales) != 4:
@@ -161,6 +248,14 @@ class RewardConfig:
                               f"got {self.theta_sample_probability}")
         if self.energy_k < 0 or self.theta_scale < 0:
             raise ConfigError("reward.energy_k and reward.theta_scale must be >= 0")
+        for name, allowed in (("theta_mode", ("need", "similar")), ("energy", ("effort", "similar")),
+                              ("feet", ("heading", "similar"))):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"reward.{name}: expected one of {list(allowed)}, got {getattr(self, name)!r}")
+        for name in ("theta_strength_scale", "effort_k", "lateral_freedom", "timing_scale"):
+            if not float(getattr(self, name)) >= 0.0:
+                raise ConfigError(f"reward.{name}: must be >= 0, got {getattr(self, name)!r}")
+        self.joint_weights()
 
 
 @dataclass
@@ -183,6 +278,12 @@ class EnvConfig:
         future_frames: policy frames k ≥ 2 after the current one whose reference (clip time t + k·dt) is
             appended to the observation, one reference block each, after θ (DeepMimic/PHC-style future
             frames; the next frame, k = 1, is always observed). Empty: off.
+        timing: ``free``: the policy chooses the rate ρ at which it plays the clip, one more action (the last):
+            ρ = clamp(1 + rate_scale · a, rate_range); the clip time advances by ρ·dt, reference velocities
+            scale by ρ, and R_i pays exp(−reward.timing_scale (ρ − 1)²), so a body may walk at its own cadence.
+            ``similar``: every body plays the clip at its own rate (ρ = 1).
+        rate_range: [ρ_min, ρ_max] of the ``free`` timing.
+        rate_scale: ρ per unit action.
     """
 
     num_envs: int = 8
@@ -198,6 +299,9 @@ class EnvConfig:
     use_graph: bool = True
     observe_theta: bool = False
     future_frames: list[int] = field(default_factory=list)
+    timing: str = "free"
+    rate_range: tuple = (0.7, 1.15)
+    rate_scale: float = 0.3
 
 
 @dataclass

@@ -21,6 +21,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from shapeverse_warp.errors import BodyError, ConfigError
+from shapeverse_warp.settings import DEFAULT_EFFORT_WEIGHTS, DEFAULT_STRENGTH_PER_FFM
 
 SEED_MAX = 2**31 - 1
 """Largest seed: Warp's random streams take a 32-bit signed seed (the env seed is train.seed + rank)."""
@@ -238,6 +239,36 @@ def future_frames(name, value):
             _fail(name, value, f"must be strictly increasing ({name}[{i}] = {value[i]} follows {value[i - 1]})")
 
 
+def timing(env_cfg):
+    """The free timing's rate range: 0 < ρ_min ≤ 1 ≤ ρ_max ≤ 3 (ρ = 1, the clip's own rate, must be reachable)."""
+    if env_cfg.timing not in ("free", "similar"):
+        _fail("env.timing", env_cfg.timing, "expected 'free' or 'similar'")
+    low, high = (float(v) for v in env_cfg.rate_range)
+    if not 0.0 < low <= 1.0 <= high <= 3.0:
+        _fail("env.rate_range", list(env_cfg.rate_range), "expected [ρ_min, ρ_max] with 0 < ρ_min <= 1 <= ρ_max <= 3")
+    if not 0.0 < float(env_cfg.rate_scale) <= 3.0:
+        _fail("env.rate_scale", env_cfg.rate_scale, "must be in (0, 3]")
+
+
+def _rate_range(name, value):
+    sequence(number(0.0, 3.0), length=2)(name, value)
+    if not value[0] <= 1.0 <= value[1] or value[0] <= 0.0:
+        _fail(name, value, "expected [ρ_min, ρ_max] with 0 < ρ_min <= 1 <= ρ_max")
+
+
+def _joint_table(allowed):
+    def check(name, value):
+        if value is None:
+            return
+        if not isinstance(value, dict):
+            _fail(name, value, "expected a mapping of joint -> number")
+        for key, v in value.items():
+            if key not in allowed:
+                _fail(f"{name}.{key}", v, f"unknown joint; joints: {sorted(allowed)}")
+            number(0.0, 1e4)(f"{name}.{key}", v)
+    return check
+
+
 AXES = ("x", "y", "z", "-x", "-y", "-z")
 
 
@@ -248,7 +279,8 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
     "body": {
         "bodies": _bodies, "base": _base, "random_count": integer(0, ENV_MAX),
         "random_beta_max": number(0.0, RANDOM_BETA_MAX), "random_seed": integer(0, SEED_MAX),
-        "preset_fraction": number(0.0, 1.0),
+        "preset_fraction": number(0.0, 1.0), "thigh_tissue": number(0.0, 0.05), "bmi_threshold": number(10.0, 60.0),
+        "straighten_legs": boolean, "rest_overlap": choice("per_body", "batch"),
     },
     # The motion loaders check the file options in detail (naming the file); here: their types.
     "motion": {
@@ -271,18 +303,23 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "gains": _gains, "scale_with_subtree_mass": boolean, "damping_in_solver": boolean,
         "action_scale": positive(10.0), "action_clip": positive(100.0), "gravity_compensation": boolean,
         "clamp_targets_to_limits": boolean, "interpolate_reference": boolean,
+        "strength": choice("muscle", "similar"), "strength_per_ffm": _joint_table(DEFAULT_STRENGTH_PER_FFM),
     },
     "reward": {
         "weights": sequence(number(0.0, 1e3), length=4), "scales": sequence(positive(1e6), length=4),
         "energy_k": number(0.0, 1.0), "theta_scale": number(0.0, 1e3), "theta_max": number(0.0, 1.0),
-        "theta_sample_probability": number(0.0, 1.0),
+        "theta_sample_probability": number(0.0, 1.0), "theta_mode": choice("need", "similar"),
+        "theta_strength_scale": number(0.0, 1e3), "energy": choice("effort", "similar"),
+        "effort_k": number(0.0, 1e4), "effort_weights": _joint_table(DEFAULT_EFFORT_WEIGHTS),
+        "feet": choice("heading", "similar"), "lateral_freedom": number(0.0, 1.0), "timing_scale": number(0.0, 1e4),
     },
     "env": {
         "num_envs": integer(1, ENV_MAX), "max_episode_length": integer(1, 10**9), "early_termination": boolean,
         "pelvis_fraction": number(0.0, 1.0), "head_fraction": number(0.0, 1.0), "contact_height": number(0.0, 0.5),
         "tracking_threshold": positive(100.0), "velocity_bound": positive(1e6), "random_start": boolean,
         "seed": integer(0, SEED_MAX), "use_graph": boolean, "observe_theta": boolean,
-        "future_frames": future_frames,
+        "future_frames": future_frames, "timing": choice("free", "similar"), "rate_range": _rate_range,
+        "rate_scale": number(0.0, 3.0, low_open=True),
     },
     "ppo": {
         "num_steps_per_env": integer(1, 100_000), "num_learning_epochs": integer(1, 1000),

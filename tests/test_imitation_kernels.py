@@ -139,9 +139,22 @@ def _reward_inputs(rng, env_count):
     )
 
 
-def test_reward_kernel_matches_twin(device, rng):
+def _physiology_inputs(rng, env_count, mode):
+    """The reward kernel's physiology inputs: ``similar`` (the paper's forms, ρ = 1) or ``muscle``."""
+    limit = rng.uniform(50.0, 400.0, size=(env_count, B))
+    limit[:, 0] = 0.0  # the root has no limit and no weight in the effort
+    on = mode == "muscle"
+    return {"effort_mode": int(on), "effort_k": 3.0, "torque_limit": limit,
+            "joint_weight": rng.uniform(0.1, 1.0, size=B), "feet_mode": int(on), "lateral_freedom": 0.08,
+            "timing_scale": 4.7 if on else 0.0,
+            "rate": rng.uniform(0.75, 1.15, size=env_count) if on else np.ones(env_count)}
+
+
+@pytest.mark.parametrize("mode", ["similar", "muscle"])
+def test_reward_kernel_matches_twin(device, rng, mode):
     env_count = 6
     s, m = _reward_inputs(rng, env_count)
+    p = _physiology_inputs(rng, env_count, mode)
     # Reference joint rotations a few degrees from the simulated ones, so r_p is not saturated.
     from shapeverse_warp.kernels.reference.math import quat_from_rotvec, quat_mul
     s["ref_local_q"] = quat_mul(quat_from_rotvec(rng.normal(scale=0.05, size=(env_count, B, 3))), s["local_q"])
@@ -149,16 +162,24 @@ def test_reward_kernel_matches_twin(device, rng):
     reward = _poison(env_count)
     wp.launch(ki.reward_kernel, dim=env_count, inputs=[
         _f(m["weights"]), _f(m["scales"]), m["energy_k"], _f(m["theta"]), _f(m["subtree_mass"]), _f(m["body_mass"]),
-        _v3(m["body_com"]), _i(m["end_effectors"]), _v3(s["body_pos"]), _q(s["body_quat"]), _v3(s["body_ang_vel"]),
+        _v3(m["body_com"]), _i(m["end_effectors"]), p["effort_mode"], p["effort_k"], _f(p["torque_limit"]),
+        _f(p["joint_weight"]), p["feet_mode"], p["lateral_freedom"], p["timing_scale"], _f(p["rate"]),
+        _v3(s["body_pos"]), _q(s["body_quat"]), _v3(s["body_ang_vel"]),
         _q(s["local_q"]), _v3(s["local_ang_vel"]), _v3(s["torque"]), _v3(s["ref_body_pos"]), _q(s["ref_body_quat"]),
         _v3(s["ref_body_ang_vel"]), _q(s["ref_local_q"]), _v3(s["ref_local_ang_vel"])], outputs=[terms, reward])
     want_terms, want_reward = ri.reward(**m, **{k: s[k] for k in (
         "body_pos", "body_quat", "body_ang_vel", "local_q", "local_ang_vel", "torque", "ref_body_pos",
-        "ref_body_quat", "ref_body_ang_vel", "ref_local_q", "ref_local_ang_vel")})
+        "ref_body_quat", "ref_body_ang_vel", "ref_local_q", "ref_local_ang_vel")}, physiology=p)
     got = terms.numpy()
     assert np.isfinite(got).all()
     # The inputs put every exponential term well inside (0, 1): the comparison is not between saturated values.
     assert (want_terms[:, :6] > 1e-3).all() and (want_terms[:, :6] < 0.999).all()
+    if mode == "muscle":
+        assert (want_terms[:, 8] < 0.999).any()  # some rates away from 1 cost timing
+        similar, _ = ri.reward(**m, **{k: s[k] for k in (
+            "body_pos", "body_quat", "body_ang_vel", "local_q", "local_ang_vel", "torque", "ref_body_pos",
+            "ref_body_quat", "ref_body_ang_vel", "ref_local_q", "ref_local_ang_vel")})
+        assert not np.allclose(similar[:, [2, 5]], want_terms[:, [2, 5]])  # the modes differ where they should
     np.testing.assert_allclose(got, want_terms, rtol=2e-4, atol=1e-6)
     np.testing.assert_allclose(reward.numpy(), want_reward, rtol=2e-4, atol=1e-6)
 
@@ -198,22 +219,89 @@ def test_reward_terms_hand_computed(device):
     torque = np.array([[[999.0, 1.0, 1.0], [10.0, 0.0, 0.0], [0.0, 4.0, 0.0]]])
     com = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, -0.2], [0.0, 0.0, 0.0]]])
     energy_k = math.log(2.0) / 10400.0
-    terms = _poison((1, 8))
+    terms = _poison((1, len(REWARD_TERMS)))
     reward = _poison(1)
     wp.launch(ki.reward_kernel, dim=1, inputs=[
         _f([0.65, 0.1, 0.15, 0.1]), _f([2.0, 0.1, 40.0, 10.0]), energy_k, _f([0.3]), _f([[20.0, 10.0, 5.0]]),
-        _f([[10.0, 5.0, 5.0]]), _v3(com), _i([2]), _v3(body_pos), _q(body_quat), _v3(zeros), _q(body_quat),
+        _f([[10.0, 5.0, 5.0]]), _v3(com), _i([2]), 0, 0.0, _f([[0.0, 1.0, 1.0]]), _f([0.0, 1.0, 1.0]), 0, 0.0,
+        0.0, _f([1.0]), _v3(body_pos), _q(body_quat), _v3(zeros), _q(body_quat),
         _v3(zeros), _v3(torque), _v3(ref_pos), _q(ref_quat), _v3(ref_root_w), _q(ref_quat), _v3(ref_local_w)],
         outputs=[terms, reward])
     got = terms.numpy()[0]
-    expect = [0.6065307, 0.3678794, 0.6703200, 0.9698567, 0.6285666, 0.5, 0.3, 0.5899966]
+    expect = [0.6065307, 0.3678794, 0.6703200, 0.9698567, 0.6285666, 0.5, 0.3, 0.5899966, 1.0]
     np.testing.assert_allclose(got, expect, rtol=2e-5)
     assert reward.numpy()[0] == pytest.approx(0.5899966, rel=2e-5)
 
 
+def test_reward_physiology_terms_hand_computed(device):
+    """The muscle forms on the three-body env above (pose, velocity and COM unchanged: same inputs).
+
+    Root heading turned 90° about z (the character faces +y); body 2 (the end effector) 0.1 m behind the
+    reference along world x, which is the character's lateral axis (heading frame y = −world x after the
+    −90° turn: d_world = (0.1, 0, 0) -> d_heading = (0, −0.1, 0)); the roots coincide, so d relative to the
+    root equals d. θ = 0.5, lateral_freedom 0.08: free 0.04 m, |d_y| 0.1 -> 0.06:
+        ‖d‖² = 0.0036 -> r_e = exp(-40 · 0.0036) = exp(-0.144) = 0.8658856.
+    Timing: ρ = 0.85, timing_scale 4.7: exp(-4.7 · 0.0225) = exp(-0.10575) = 0.8996513.
+    R_i = (0.65 · 0.6065307 + 0.1 · 0.3678794 + 0.15 · 0.8658856 + 0.1 · 0.9698567) · 0.8996513
+        = (0.3942450 + 0.0367879 + 0.1298828 + 0.0969857) · 0.8996513 = 0.6579014 · 0.8996513 = 0.5918819.
+    Effort: limits (0, 20, 8), weights (0, 1, 3); τ_1 = (10, 0, 0) -> (0.5)² = 0.25; τ_2 = (0, 4, 0)
+        -> (0.5)² = 0.25: E = (1 · 0.25 + 3 · 0.25) / 4 = 0.25; k = 2 ln 2 -> R_e = exp(-0.5 ln 2) = 0.7071068.
+    R = 0.5 · 0.5918819 + 0.5 · 0.7071068 = 0.6494944.
+    """
+    ident = np.array([0.0, 0.0, 0.0, 1.0])
+    turn = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), 0.5 * math.pi)
+    x_half = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), 0.5)
+    body_pos = np.array([[[0.0, 0.0, 1.0], [0.0, 0.1, 0.5], [0.3, 0.1, 0.1]]])
+    ref_pos = body_pos + np.array([[[0.0, 0.05, 0.0], [0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]])
+    # The root's world rotation counts in the pose error: the reference root turns with the simulated one.
+    body_quat = np.stack([[turn, ident, ident]])
+    ref_quat = np.stack([[turn, x_half, ident]])
+    local_q = np.stack([[turn, ident, ident]])
+    ref_local_q = np.stack([[turn, x_half, ident]])
+    zeros = np.zeros((1, 3, 3))
+    ref_root_w = np.array([[[1.0, 0.0, 0.0], [7.0, 7.0, 7.0], [7.0, 7.0, 7.0]]])
+    ref_local_w = np.array([[[5.0, 5.0, 5.0], [0.0, 3.0, 0.0], [0.0, 0.0, 0.0]]])
+    torque = np.array([[[999.0, 1.0, 1.0], [10.0, 0.0, 0.0], [0.0, 4.0, 0.0]]])
+    com = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, -0.2], [0.0, 0.0, 0.0]]])
+    # The root's COM offset is zero, so turning the root leaves the COM terms as in the test above; the reference
+    # root's +0.05 y moves both the root and (relative to it) nothing else: the end-effector error stays
+    # relative to the root only after subtracting the root difference, (0, 0.05, 0): d_world = (0.1, -0.05, 0).
+    # To keep d = (0.1, 0, 0) the reference end effector moves by the same +0.05 y.
+    ref_pos[0, 2] += [0.0, 0.05, 0.0]
+    terms = _poison((1, len(REWARD_TERMS)))
+    reward = _poison(1)
+    wp.launch(ki.reward_kernel, dim=1, inputs=[
+        _f([0.65, 0.1, 0.15, 0.1]), _f([2.0, 0.1, 40.0, 10.0]), 1.0, _f([0.5]), _f([[20.0, 10.0, 5.0]]),
+        _f([[10.0, 5.0, 5.0]]), _v3(com), _i([2]), 1, 2.0 * math.log(2.0), _f([[0.0, 20.0, 8.0]]),
+        _f([0.0, 1.0, 3.0]), 1, 0.08, 4.7, _f([0.85]), _v3(body_pos), _q(body_quat), _v3(zeros), _q(local_q),
+        _v3(zeros), _v3(torque), _v3(ref_pos), _q(ref_quat), _v3(ref_root_w), _q(ref_local_q), _v3(ref_local_w)],
+        outputs=[terms, reward])
+    got = terms.numpy()[0]
+    # COM: the end effector's extra +0.05 y (mass 5 of 20) adds 0.0125 to ĉ − c in y:
+    # (0.025, 0.0614713, 0.0061209), ‖·‖² = 0.000625 + 0.0037787 + 0.0000375 = 0.0044412 -> exp(-0.044412)
+    r_com = math.exp(-10.0 * (0.025**2 + 0.0614713**2 + 0.0061209**2))
+    r_i = (0.65 * 0.6065307 + 0.1 * 0.3678794 + 0.15 * 0.8658856 + 0.1 * r_com) * 0.8996513
+    expect = [0.6065307, 0.3678794, 0.8658856, r_com, r_i, 0.7071068, 0.5, 0.5 * r_i + 0.5 * 0.7071068, 0.8996513]
+    np.testing.assert_allclose(got, expect, rtol=5e-5)
+
+
+def test_theta_need_mapping():
+    """The need θ: girth above the base body's plus the weighted strength deficit, times the scale, capped;
+    thin or strong bodies get 0 whatever their distance."""
+    cfg = RewardConfig(theta_mode="need", theta_scale=0.1, theta_max=0.5, theta_strength_scale=4.0)
+    base = np.array([0.0, -0.143])
+    betas = np.array([[0.0, -0.143], [-1.0, -1.239], [0.429, 2.230], [1.733, 2.108], [0.0, 9.0]])
+    strength = np.array([1.0, 1.012, 0.702, 0.759, 0.5])
+    # girth: 0, 0, 2.373, 2.251, 9.143; deficit: 0, 0, 0.298, 0.241, 0.5
+    # θ: 0, 0, 0.1·(2.373 + 1.192) = 0.3565, 0.1·(2.251 + 0.964) = 0.3215, min(0.5, 0.1·11.143) = 0.5
+    np.testing.assert_allclose(theta_of(betas, base, cfg, strength), [0.0, 0.0, 0.3565, 0.3215, 0.5], rtol=1e-5)
+    with pytest.raises(ValueError, match="relative strength"):
+        theta_of(betas, base, cfg)
+
+
 def test_theta_mapping():
     """θ = min(θ_max, scale · ‖β − β_base‖): 0 at the base body, growing with the distance, capped."""
-    cfg = RewardConfig(theta_scale=0.1, theta_max=0.5)
+    cfg = RewardConfig(theta_scale=0.1, theta_max=0.5, theta_mode="similar")
     base = np.array([0.0, -0.143])
     betas = np.array([[0.0, -0.143], [1.2, 1.457], [-1.0, -1.239], [30.0, 0.0]])
     # distances: 0, 2 (1.2-1.6-2), sqrt(1 + 1.096²) = sqrt(2.201216) = 1.483650, ~30
@@ -332,14 +420,26 @@ def test_time_and_reset_kernels_match_twins(device, rng):
     time_in = rng.uniform(0.0, 3.0, size=env_count)
     length = rng.integers(0, 200, size=env_count)
     t_out, len_out = _poison(env_count), _i(length)
-    wp.launch(ki.advance_time_kernel, dim=env_count, inputs=[1.0 / 60.0, _f(time_in)], outputs=[t_out, len_out])
-    want_t, want_len = ri.advance_time(1.0 / 60.0, time_in, length)
+    rate = rng.uniform(0.7, 1.15, size=env_count)
+    wp.launch(ki.advance_time_kernel, dim=env_count, inputs=[1.0 / 60.0, _f(rate), _f(time_in)],
+              outputs=[t_out, len_out])
+    want_t, want_len = ri.advance_time(1.0 / 60.0, time_in, length, rate)
     np.testing.assert_allclose(t_out.numpy(), want_t, rtol=1e-6)
     np.testing.assert_array_equal(len_out.numpy(), want_len)
 
     off = _poison(env_count)
-    wp.launch(ki.offset_time_kernel, dim=env_count, inputs=[0.25, _f(time_in)], outputs=[off])
-    np.testing.assert_allclose(off.numpy(), ri.offset_time(0.25, time_in), rtol=1e-6)
+    wp.launch(ki.offset_time_kernel, dim=env_count, inputs=[0.25, _f(rate), _f(time_in)], outputs=[off])
+    np.testing.assert_allclose(off.numpy(), ri.offset_time(0.25, time_in, rate), rtol=1e-6)
+    assert not np.allclose(off.numpy(), ri.offset_time(0.25, time_in))
+
+    actions = rng.uniform(-2.0, 2.0, size=(env_count, 4))
+    rate_out = _poison(env_count)
+    wp.launch(ki.rate_from_action_kernel, dim=env_count, inputs=[3, 0.3, 0.7, 1.15, 1.0, _f(actions)],
+              outputs=[rate_out])
+    # ρ = clamp(1 + 0.3 · clip(a, ±1), 0.7, 1.15): a = 2 -> 1.15 (capped), a = -2 -> 0.7, a = 0.5 -> 1.15
+    np.testing.assert_allclose(rate_out.numpy(), ri.rate_from_action(3, 0.3, 0.7, 1.15, 1.0, actions), rtol=1e-6)
+    assert set(np.round(ri.rate_from_action(0, 0.3, 0.7, 1.15, 1.0, np.array([[2.0], [-2.0], [0.5]])), 6)) == {
+        1.15, 0.7}
 
     counter = _i([41])
     wp.launch(ki.count_step_kernel, dim=1, inputs=[counter])

@@ -23,9 +23,10 @@ def _unit_quats(rng, shape):
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
+@pytest.mark.parametrize("clamp_total", [0, 1])
 @pytest.mark.parametrize("tracking", [False, True])
 @pytest.mark.parametrize("damping_in_solver", [0, 1])
-def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
+def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking, clamp_total):
     types = joint_types()
     cs, ds, cc, dc = _layout(types)
     world_count = 3
@@ -51,7 +52,7 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
     inputs = [
         wp.array(types, dtype=int), wp.array(cs, dtype=int), wp.array(ds, dtype=int), cc, dc,
         wp.array(kp.astype(f32), dtype=float), wp.array(kd.astype(f32), dtype=float),
-        wp.array(limit.astype(f32), dtype=float), damping_in_solver,
+        wp.array(limit.astype(f32), dtype=float), damping_in_solver, clamp_total,
         wp.array(joint_q.astype(f32), dtype=float), wp.array(joint_qd.astype(f32), dtype=float),
         wp.array(ref_q.astype(f32), dtype=wp.quat), wp.array(ref_angle.astype(f32), dtype=float),
     ]
@@ -73,7 +74,7 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
     wp.launch(kpd.pd_torque_kernel, dim=(world_count, BODY_COUNT), inputs=inputs, outputs=[joint_f, torque])
     want_f, want_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
                                      ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper),
-                                     feedforward)
+                                     feedforward, clamp_total)
     got_f, got_tau = joint_f.numpy(), torque.numpy()
     assert np.isfinite(got_f).all() and np.isfinite(got_tau).all()
     np.testing.assert_allclose(got_f, want_f, rtol=1e-4, atol=2e-3)
@@ -81,11 +82,19 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking):
     # Some springs clip at their limit: without limits the twin's answer differs.
     free_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, np.full_like(limit, 1e9), damping_in_solver, joint_q,
                               joint_qd, ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, (lower, upper),
-                              feedforward)
+                              feedforward, clamp_total)
     assert not np.allclose(free_f, want_f)
+    if clamp_total:
+        # The whole torque stays inside the limit, per axis; the spring-only clamp lets the damping exceed it.
+        assert np.all(np.abs(got_tau) <= limit[..., None] * (1 + 1e-5) + 1e-3)
+        _, spring_only_tau = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q,
+                                           joint_qd, ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt,
+                                           (lower, upper), feedforward, 0)
+        assert np.any(np.abs(spring_only_tau) > limit[..., None] * 1.01)
     # Some targets are clamped into their limits: without limits the twin's answer differs.
     unlimited_f, _ = rpd.pd_torque(types, cs, ds, cc, dc, kp, kd, limit, damping_in_solver, joint_q, joint_qd,
-                                   ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, None, feedforward)
+                                   ref_q, ref_angle, action, ref_vel, prev, blend, frame_dt, None, feedforward,
+                                   clamp_total)
     assert not np.allclose(unlimited_f, want_f)
 
 
@@ -117,7 +126,7 @@ def test_reference_target_travels_through_the_frame(device, previous_valid):
                   outputs=[wp.zeros(dc, dtype=float, device=device), torque], inputs=[
                       wp.array(types, dtype=int, device=device), wp.array(cs, dtype=int, device=device),
                       wp.array(ds, dtype=int, device=device), cc, dc, array([[kp, kp]]), array([[50.0, 50.0]]),
-                      array([[1.0e4, 1.0e4]]), 0,
+                      array([[1.0e4, 1.0e4]]), 0, 0,
                       array(np.r_[rotation(earlier), earlier]), array(np.r_[omega * axis, omega]),
                       array([[rotation(angle), [0, 0, 0, 1]]], wp.quat), array([[0.0, angle]]),
                       array(velocity, wp.vec3),
@@ -162,7 +171,7 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
 
     one = {"dtype": float}
     inputs = [wp.array([JOINT_REVOLUTE], dtype=int), wp.array([0], dtype=int), wp.array([0], dtype=int), 1, 1,
-              wp.array([[kp]], **one), wp.array([[kd]], **one), wp.array([[1.0e3]], **one), damping_in_solver]
+              wp.array([[kp]], **one), wp.array([[kd]], **one), wp.array([[1.0e3]], **one), damping_in_solver, 0]
     ref_q = wp.array(np.array([[[0.0, 0.0, 0.0, 1.0]]], np.float32), dtype=wp.quat)
     ref_angle = wp.array([[theta_target - 0.1]], **one)
     action = wp.array(np.array([[[0.1, 0.0, 0.0]]], np.float32), dtype=wp.vec3)  # target = reference + action
@@ -215,7 +224,7 @@ def test_targets_beyond_the_joint_limits_are_clamped(device):
               outputs=[wp.zeros(dc, dtype=float, device=device), torque], inputs=[
                   wp.array(types, dtype=int, device=device), wp.array(cs, dtype=int, device=device),
                   wp.array(ds, dtype=int, device=device), cc, dc, array([[kp, kp]]), array([[40.0, 40.0]]),
-                  array([[1.0e4, 1.0e4]]), 1, array([0, 0, 0, 1, 0]), array([0, 0, 0, 0]),
+                  array([[1.0e4, 1.0e4]]), 1, 0, array([0, 0, 0, 1, 0]), array([0, 0, 0, 0]),
                   array(identity, wp.quat), array([[0.0, 0.0]]), wp.zeros((1, 2), dtype=wp.vec3, device=device),
                   array(identity, wp.quat), array([[0.0, 0.0]]), wp.zeros((1, 2), dtype=wp.vec3, device=device),
                   wp.zeros(1, dtype=int, device=device), 1.0, 1.0 / 60.0,
@@ -225,3 +234,55 @@ def test_targets_beyond_the_joint_limits_are_clamped(device):
     got = torque.numpy()[0]
     np.testing.assert_allclose(got[0], [kp * np.deg2rad(60.0), 0.0, 0.0], rtol=1e-4, atol=1e-3)
     np.testing.assert_allclose(got[1, 0], kp * np.deg2rad(-5.0), rtol=1e-4)
+
+
+@pytest.mark.parametrize("damping_in_solver", [0, 1])
+def test_total_torque_clamp_holds_a_saturated_hinge_at_its_limit(device, damping_in_solver):
+    """A hinge far from its target with a torque limit well below kp·e: with the total clamp the joint feels
+    ±limit whatever its speed (a constant torque, so from rest it accelerates at limit / I), where the
+    spring-only clamp adds the damping on top. Closed form: θ(t) = ½ (limit / I) t² while saturated. With the
+    damping left to the implicit solver the kernel adds kd·ω_t and the solver takes kd·ω_(t+dt): implicit Euler
+    then gives exactly ω' = ω + dt·limit / (I + dt·kd), the limit acting on an inertia larger by dt·kd (a lag
+    of kd·Δω per substep, which vanishes when the saturated joint holds a load at constant speed)."""
+    import newton
+
+    inertia_zz, armature = 0.05, 0.02
+    inertia = inertia_zz + armature
+    kp, kd, limit, dt = 500.0, 5.0, 2.0, 1.0e-3
+    builder = newton.ModelBuilder()
+    link = builder.add_link(mass=1.0, com=wp.vec3(0.0), inertia=wp.mat33(0.08, 0, 0, 0, 0.08, 0, 0, 0, inertia_zz),
+                            lock_inertia=True)
+    joint = builder.add_joint_revolute(-1, link, axis=wp.vec3(0.0, 0.0, 1.0), limit_lower=-10.0, limit_upper=10.0,
+                                       armature=armature)
+    builder.add_articulation([joint])
+    model = builder.finalize(device=device)
+    model.set_gravity((0.0, 0.0, 0.0))
+    model.joint_damping.assign(np.array([kd if damping_in_solver else 0.0], np.float32))
+    solver = newton.solvers.SolverMuJoCo(model, integrator="implicitfast")
+    one = {"dtype": float}
+    zeros3 = wp.zeros((1, 1), dtype=wp.vec3)
+    identity = wp.array(np.array([[[0.0, 0.0, 0.0, 1.0]]], np.float32), dtype=wp.quat)
+    target = wp.array([[3.0]], **one)  # 3 rad away: kp·e = 1500 N m against a 2 N m limit
+    angles = {}
+    for clamp_total in (1, 0):
+        state, state_next, control = model.state(), model.state(), model.control()
+        torque = wp.zeros((1, 1), dtype=wp.vec3)
+        reported = []
+        for _ in range(300):
+            wp.launch(kpd.pd_torque_kernel, dim=(1, 1), inputs=[
+                wp.array([JOINT_REVOLUTE], dtype=int), wp.array([0], dtype=int), wp.array([0], dtype=int), 1, 1,
+                wp.array([[kp]], **one), wp.array([[kd]], **one), wp.array([[limit]], **one), damping_in_solver,
+                clamp_total, state.joint_q, state.joint_qd, identity, target, zeros3, identity, target, zeros3,
+                wp.zeros(1, dtype=int), 1.0, dt, wp.array(np.full((1, 3), -1e6, np.float32), dtype=wp.vec3),
+                wp.array(np.full((1, 3), 1e6, np.float32), dtype=wp.vec3), zeros3, zeros3],
+                outputs=[control.joint_f, torque])
+            reported.append(torque.numpy()[0, 0, 0])
+            solver.step(state, state_next, control, None, dt)
+            state, state_next = state_next, state
+        angles[clamp_total] = state.joint_q.numpy()[0]
+        if clamp_total:
+            np.testing.assert_allclose(reported, limit, rtol=1e-5)
+    t = 300 * dt
+    effective = inertia + (dt * kd if damping_in_solver else 0.0)
+    np.testing.assert_allclose(angles[1], 0.5 * limit / effective * t * t, rtol=0.01)  # 1.29 / 1.20 rad
+    assert angles[0] < 0.8 * angles[1]  # the unclamped damping brakes the spring-only joint

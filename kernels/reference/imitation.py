@@ -83,11 +83,16 @@ def future_reference(body_pos, body_quat, local_q, ref_body_pos, ref_body_quat, 
 
 def reward(weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, end_effectors, body_pos, body_quat,
            body_ang_vel, local_q, local_ang_vel, torque, ref_body_pos, ref_body_quat, ref_body_ang_vel, ref_local_q,
-           ref_local_ang_vel):
-    """Twin of ``reward_kernel``: returns (terms (N, 8), reward (N,)).
+           ref_local_ang_vel, physiology=None):
+    """Twin of ``reward_kernel``: returns (terms (N, 9), reward (N,)).
 
-    Columns: pose, velocity, end_effector, com, imitation, energy, theta, total.
+    Columns: pose, velocity, end_effector, com, imitation, energy, theta, total, timing. ``physiology``: a dict
+    with effort_mode, effort_k, torque_limit (N or 1, B), joint_weight (B,), feet_mode, lateral_freedom,
+    timing_scale, rate (N,) (default: the ``similar`` forms, rate 1).
     """
+    p = {"effort_mode": 0, "effort_k": 0.0, "torque_limit": None, "joint_weight": None, "feet_mode": 0,
+         "lateral_freedom": 0.0, "timing_scale": 0.0, "rate": None}
+    p.update(physiology or {})
     body_pos = np.asarray(body_pos, dtype=np.float64)
     env_count, body_count = body_pos.shape[:2]
     rows = np.arange(env_count)
@@ -104,17 +109,37 @@ def reward(weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, 
     com = np.sum(mass[..., None] * (body_pos + quat_rotate(body_quat, com_local)), axis=1)
     ref_com = np.sum(mass[..., None] * (ref_body_pos + quat_rotate(ref_body_quat, com_local)), axis=1)
     dc = (ref_com - com) / mass.sum(axis=1, keepdims=True)
+    th = np.asarray(theta, dtype=np.float64)[rows % len(theta)]
     ee = np.asarray(end_effectors)
-    ee_err = np.sum((ref_body_pos[:, ee] - body_pos[:, ee]) ** 2, axis=(1, 2))
+    d = ref_body_pos[:, ee] - body_pos[:, ee]  # (N, E, 3)
+    if p["feet_mode"]:
+        d = d - (ref_body_pos[:, :1] - body_pos[:, :1])
+        # Heading frame: rotate by minus the yaw of the root's x axis (projected on the ground).
+        x_axis = quat_rotate(body_quat[:, 0], np.array([1.0, 0.0, 0.0]))
+        yaw = np.arctan2(x_axis[:, 1], x_axis[:, 0])
+        c, s_ = np.cos(-yaw)[:, None], np.sin(-yaw)[:, None]
+        d = np.stack([c * d[..., 0] - s_ * d[..., 1], s_ * d[..., 0] + c * d[..., 1], d[..., 2]], axis=-1)
+        free = (th * p["lateral_freedom"])[:, None]
+        d[..., 1] = np.sign(d[..., 1]) * np.maximum(0.0, np.abs(d[..., 1]) - free)
+    ee_err = np.sum(d**2, axis=(1, 2))
+    rate = np.ones(env_count) if p["rate"] is None else np.asarray(p["rate"], dtype=np.float64)
+    r_timing = np.exp(-p["timing_scale"] * (rate - 1.0) ** 2)
     r_pose = np.exp(-scales[0] * pose_err)
     r_vel = np.exp(-scales[1] * vel_err)
     r_ee = np.exp(-scales[2] * ee_err)
     r_com = np.exp(-scales[3] * np.sum(dc**2, axis=1))
-    r_imitation = weights[0] * r_pose + weights[1] * r_vel + weights[2] * r_ee + weights[3] * r_com
+    r_imitation = (weights[0] * r_pose + weights[1] * r_vel + weights[2] * r_ee + weights[3] * r_com) * r_timing
     r_energy = np.exp(-energy_k * energy)
-    th = np.asarray(theta, dtype=np.float64)[rows % len(theta)]
+    if p["effort_mode"]:
+        limit = np.asarray(p["torque_limit"], dtype=np.float64)[rows % len(p["torque_limit"])]  # (N, B)
+        weight = np.asarray(p["joint_weight"], dtype=np.float64)
+        active = limit[:, 1:] > 0.0
+        rel = np.asarray(torque, dtype=np.float64)[:, 1:] / np.where(active, limit[:, 1:], 1.0)[..., None]
+        effort = np.sum(np.where(active, weight[None, 1:] * np.sum(rel**2, axis=-1), 0.0), axis=1)
+        weight_sum = np.sum(np.where(active, weight[None, 1:], 0.0), axis=1)
+        r_energy = np.exp(-p["effort_k"] * effort / np.maximum(weight_sum, 1e-9))
     total = (1.0 - th) * r_imitation + th * r_energy
-    terms = np.stack([r_pose, r_vel, r_ee, r_com, r_imitation, r_energy, th, total], axis=1)
+    terms = np.stack([r_pose, r_vel, r_ee, r_com, r_imitation, r_energy, th, total, r_timing], axis=1)
     return terms, total
 
 
@@ -157,9 +182,10 @@ def termination(standing_height, pelvis_fraction, head_fraction, head_index, con
     return (cause != CAUSE_NONE).astype(np.int32), time_out.astype(np.int32), cause.astype(np.int32)
 
 
-def advance_time(frame_dt, time_in, episode_length):
+def advance_time(frame_dt, time_in, episode_length, rate=None):
     """Twin of ``advance_time_kernel``: returns (time, episode_length)."""
-    return np.asarray(time_in, dtype=np.float64) + frame_dt, np.asarray(episode_length) + 1
+    rate = 1.0 if rate is None else np.asarray(rate, dtype=np.float64)
+    return np.asarray(time_in, dtype=np.float64) + rate * frame_dt, np.asarray(episode_length) + 1
 
 
 def _rand_pcg(state):
@@ -240,9 +266,16 @@ def scatter_action(action_body, action_component, action_scale, action_clip, act
     return out
 
 
-def offset_time(offset, time_in):
+def offset_time(offset, time_in, rate=None):
     """Twin of ``offset_time_kernel``."""
-    return np.asarray(time_in, dtype=np.float64) + offset
+    rate = 1.0 if rate is None else np.asarray(rate, dtype=np.float64)
+    return np.asarray(time_in, dtype=np.float64) + rate * offset
+
+
+def rate_from_action(column, rate_scale, rate_min, rate_max, action_clip, actions):
+    """Twin of ``rate_from_action_kernel``."""
+    a = np.clip(np.asarray(actions, dtype=np.float64)[:, column], -action_clip, action_clip)
+    return np.clip(1.0 + rate_scale * a, rate_min, rate_max)
 
 
 def root_from_reference(ref_body_pos, ref_body_lin_vel):

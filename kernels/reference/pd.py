@@ -26,11 +26,11 @@ def blended_reference(ref_q, ref_angle, ref_vel, prev_q, prev_angle, prev_vel, p
 
 def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
               damping_in_solver, joint_q, joint_qd, ref_joint_q, ref_joint_angle, action, ref_joint_vel=None,
-              prev=None, blend=1.0, frame_dt=0.0, limits=None, feedforward=None):
+              prev=None, blend=1.0, frame_dt=0.0, limits=None, feedforward=None, clamp_total=0):
     """Returns (joint_f, torque) exactly as ``pd_torque_kernel`` writes them; ``ref_joint_vel`` (N, B, 3)
     defaults to zero (damping toward rest); ``prev`` = (q, angle, vel, valid) of the previous frame (default:
     none valid); ``limits`` = (lower, upper), each (B, 3) [rad] (default: none); ``feedforward`` (N, B, 3)
-    [N m] (default: zero)."""
+    [N m] (default: zero); ``clamp_total``: the limit applies to the whole torque (else to the spring part)."""
     world_count, body_count = action.shape[:2]
     joint_f = np.zeros(world_count * dof_count)
     torque = np.zeros((world_count, body_count, 3))
@@ -57,14 +57,24 @@ def pd_torque(joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd
                 rotvec = quat_to_rotvec(quat_mul(quat_from_rotvec(action[w, b]), q_ref))
                 q_target = quat_from_rotvec(np.clip(rotvec, limits[0][b], limits[1][b]))
                 error = quat_to_rotvec(quat_mul(q_target, quat_conj(q)))
-                spring = np.clip(gp * error + feedforward[w, b], -limit, limit) + gd * vel_ref
-                tau = spring - gd * omega
+                push = gp * error + feedforward[w, b]
+                if clamp_total:
+                    tau = np.clip(push + gd * (vel_ref - omega), -limit, limit)
+                    spring = tau + gd * omega
+                else:
+                    spring = np.clip(push, -limit, limit) + gd * vel_ref
+                    tau = spring - gd * omega
                 joint_f[ds:ds + 3] = spring if damping_in_solver else tau
                 torque[w, b] = tau
             elif joint_type[b] == JOINT_REVOLUTE:
                 target = np.clip(angle_ref + action[w, b, 0], limits[0][b, 0], limits[1][b, 0])
-                spring = np.clip(gp * (target - joint_q[qs]) + feedforward[w, b, 0], -limit, limit) + gd * vel_ref[0]
-                tau = spring - gd * joint_qd[ds]
+                push = gp * (target - joint_q[qs]) + feedforward[w, b, 0]
+                if clamp_total:
+                    tau = np.clip(push + gd * (vel_ref[0] - joint_qd[ds]), -limit, limit)
+                    spring = tau + gd * joint_qd[ds]
+                else:
+                    spring = np.clip(push, -limit, limit) + gd * vel_ref[0]
+                    tau = spring - gd * joint_qd[ds]
                 joint_f[ds] = spring if damping_in_solver else tau
                 torque[w, b] = [tau, 0.0, 0.0]
             else:

@@ -2,7 +2,9 @@
 
 :func:`write_report` analyses every body (tracking metrics, gait), the reference clip, plots Figure 2 and
 step width / stance fraction against BMI, and states for each literature direction (Browning & Kram 2007;
-MacLean et al. 2016) whether it holds in this run, computed from the numbers. The layout is documented in
+MacLean et al. 2016) whether it holds in this run, and whether by the project's margin, computed from the
+numbers; the same numbers for the smallest bodies; and, when the rollout records torque limits, how often
+each joint's torque sits at its limit (:mod:`shapeverse_warp.analysis.effort`). The layout is documented in
 ``docs/REPORT_FORMAT.md``.
 """
 
@@ -15,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shapeverse_warp.analysis import effort as joint_effort_module
 from shapeverse_warp.analysis._common import AnalysisError
 from shapeverse_warp.analysis.gait import GaitResult, analyze_gait, phase_lag_percent
 from shapeverse_warp.analysis.metrics import tracking_metrics
@@ -56,6 +59,29 @@ LITERATURE_DIRECTIONS = (
 )
 """The directions reported by Browning & Kram (2007) and MacLean et al. (2016) for obese walkers."""
 
+HOLDS_BY_MARGIN = "holds by margin"
+HOLDS_BELOW_MARGIN = "holds, below margin"
+
+# key -> (threshold, unit, scale, short unit, word): the acceptance margin of each direction. The measured
+# amount is (high - low) · scale in that unit, or for "%" 100 · (high - low) / low; a direction holds by
+# margin when sign · amount ≥ threshold.
+LITERATURE_MARGINS = {
+    "slower": (5.0, "%", None, "%", "lower"),
+    "wider_steps": (2.0, "cm", 100.0, "cm", "wider"),
+    "longer_stance": (2.0, "percentage points", 100.0, "pp", "longer"),
+    "less_knee_flexion_loading": (3.0, "deg", 1.0, "°", "lower"),
+}
+"""The project's acceptance criteria, highest-BMI preset against base: speed ≥ 5 % lower, step width ≥ 2 cm
+wider, stance ≥ 2 percentage points longer, knee loading-response peak flexion ≥ 3° lower."""
+
+# key -> (word when high - low has the literature's sign, word for the opposite sign) for other bodies.
+_DIRECTION_WORDS = {
+    "slower": ("slower", "faster"),
+    "wider_steps": ("wider", "narrower"),
+    "longer_stance": ("longer", "shorter"),
+    "less_knee_flexion_loading": ("less flexion", "more flexion"),
+}
+
 
 @dataclass
 class BodyAnalysis:
@@ -65,6 +91,8 @@ class BodyAnalysis:
     meta: dict
     tracking: dict
     gait: GaitResult
+    effort: dict | None = None
+    """Joint effort (:func:`~shapeverse_warp.analysis.effort.joint_effort`); None without torque limits."""
 
 
 def _entries(rollouts) -> list[tuple[str, Rollout, int]]:
@@ -187,12 +215,41 @@ def choose_comparison(analyses: list[BodyAnalysis], base: str | None = None):
     return high, chosen
 
 
+def _margin_amount(key: str, h_mean: float, l_mean: float) -> float:
+    """(high - low) in the unit of ``key``'s margin (percent of ``l_mean`` for the speed)."""
+    _, unit, scale, _, _ = LITERATURE_MARGINS[key]
+    if scale is None:
+        return 100.0 * (h_mean - l_mean) / l_mean if l_mean != 0 else float("nan")
+    return (h_mean - l_mean) * scale
+
+
+def _margin_text(key: str, amount: float) -> str:
+    threshold, _, _, short, word = LITERATURE_MARGINS[key]
+    gap = "" if short == "°" else " "
+    return f"{amount:+.1f}{gap}{short}, needs ≥ {threshold:g}{gap}{short} {word}"
+
+
 def literature_comparison(analyses: list[BodyAnalysis], base: str | None = None) -> list[dict]:
-    """For each literature direction: status (holds / does not hold / not measurable) and the numbers."""
+    """For each literature direction: status (holds / does not hold / not measurable) and the numbers.
+
+    Each item also carries the acceptance ``margin`` (``LITERATURE_MARGINS``: threshold, unit), the
+    measured ``margin_amount`` in that unit, ``holds_by_margin`` (bool) and ``margin_status`` ("holds by
+    margin", "holds, below margin", "does not hold" or "not measurable"); the speed item has the
+    ``relative_difference`` (high - low) / low.
+    """
     pair = choose_comparison(analyses, base)
     out = []
     for key, param, sign, statement, unit, scale, digits in LITERATURE_DIRECTIONS:
-        item = {"key": key, "statement": statement, "parameter": param, "unit": unit}
+        threshold, m_unit, _, _, word = LITERATURE_MARGINS[key]
+        item = {
+            "key": key,
+            "statement": statement,
+            "parameter": param,
+            "unit": unit,
+            "margin": {"threshold": threshold, "unit": m_unit, "text": f"≥ {threshold:g} {m_unit} {word}"},
+            "holds_by_margin": False,
+            "margin_status": NOT_MEASURABLE,
+        }
         if pair is None:
             item.update(
                 status=NOT_MEASURABLE,
@@ -242,14 +299,106 @@ def literature_comparison(analyses: list[BodyAnalysis], base: str | None = None)
             item["pooled_sd"] = pooled
             if abs(diff) <= pooled:
                 note = f"; the difference is within the cycle-to-cycle sd ({pooled * scale:.{digits}f} {unit})"
+        amount = _margin_amount(key, h_mean, l_mean)
+        by_margin = bool(np.isfinite(amount) and sign * amount >= threshold - 1e-9)
+        margin_status = HOLDS_BY_MARGIN if by_margin else HOLDS_BELOW_MARGIN if status == HOLDS else DOES_NOT_HOLD
+        if key == "slower":
+            item["relative_difference"] = diff / l_mean if l_mean != 0 else float("nan")
         item.update(
             status=status,
             difference=diff,
+            margin_amount=amount,
+            holds_by_margin=by_margin,
+            margin_status=margin_status,
             text=f"{statement}: **{status}** — {desc_h} vs {desc_l}; difference "
-            f"{diff * scale:+.{digits}f} {unit}{note}.",
+            f"{diff * scale:+.{digits}f} {unit}{note}; {margin_status} ({_margin_text(key, amount)}).",
         )
         out.append(item)
     return out
+
+
+def literature_summary(comparison: list[dict]) -> dict:
+    """How many literature directions hold by margin: ``{held_by_margin, held, directions, high, low, text}``."""
+    k = sum(bool(item.get("holds_by_margin")) for item in comparison)
+    held = sum(item.get("status") == HOLDS for item in comparison)
+    high = next((item["high"] for item in comparison if "high" in item), None)
+    low = next((item["low"] for item in comparison if "low" in item), None)
+    who = f"{high} vs {low}" if high is not None else NOT_MEASURABLE
+    return {
+        "held_by_margin": k,
+        "held": held,
+        "directions": len(comparison),
+        "high": high,
+        "low": low,
+        "text": f"{k} of {len(comparison)} directions hold by margin (heaviest vs base: {who}).",
+    }
+
+
+def small_bodies(analyses: list[BodyAnalysis], base: str | None = None) -> dict:
+    """The literature numbers of the smallest bodies against the comparison body (no pass/fail).
+
+    The smallest bodies are, among the bodies other than the comparison body and the highest-BMI body
+    (:func:`choose_comparison`) that are lighter-built (lower BMI) or shorter than the comparison body, the
+    one with the lowest BMI and the one with the lowest standing height (one body when the same).
+
+    Returns:
+        ``{"base": name | None, "bodies": [{"body", "why": [..], "bmi", "height_m", "items": [{key,
+        parameter, unit, body_value, base_value, difference, margin_amount, margin_unit, direction,
+        [relative_difference]}], "text"}], "note": str | None}``. ``direction`` is the literature's word
+        ("slower", "wider", "longer", "less flexion") when the difference has the sign the literature gives
+        for heavier walkers, the opposite word otherwise, "same" for 0 and "not measurable" without values.
+    """
+    pair = choose_comparison(analyses, base)
+    if pair is None:
+        return {"base": None, "bodies": [], "note": "no comparison body (fewer than two bodies with a BMI)"}
+    high, low = pair
+    lb, lh = low.meta["bmi"], low.meta.get("height_m", float("nan"))
+    smaller = [
+        a
+        for a in analyses
+        if a is not high and a is not low and np.isfinite(a.meta.get("bmi", np.nan))
+        and (a.meta["bmi"] < lb or a.meta.get("height_m", np.inf) < lh)
+    ]
+    if not smaller:
+        return {"base": low.name, "bodies": [], "note": f"no body has a lower BMI or height than {low.name}"}
+    picks: dict[str, list[str]] = {}
+    for why, key in (("lowest BMI", "bmi"), ("smallest height", "height_m")):
+        values = [a for a in smaller if np.isfinite(a.meta.get(key, np.nan))]
+        if values:
+            picks.setdefault(min(values, key=lambda a: a.meta[key]).name, []).append(why)
+    rows = []
+    for a in analyses:
+        if a.name not in picks:
+            continue
+        items, parts = [], []
+        for key, param, sign, _, unit, scale, digits in LITERATURE_DIRECTIONS:
+            _, m_unit, _, short, _ = LITERATURE_MARGINS[key]
+            b_mean = a.gait.summary.get(param, {}).get("mean", float("nan"))
+            l_mean = low.gait.summary.get(param, {}).get("mean", float("nan"))
+            item = {"key": key, "parameter": param, "unit": unit, "body_value": b_mean, "base_value": l_mean,
+                    "margin_unit": m_unit}
+            label = param.replace("_deg", "").replace("_", " ")
+            if np.isfinite(b_mean) and np.isfinite(l_mean):
+                diff = b_mean - l_mean
+                amount = _margin_amount(key, b_mean, l_mean)
+                words = _DIRECTION_WORDS[key]
+                direction = "same" if diff == 0 else words[0] if diff * sign > 0 else words[1]
+                item.update(difference=diff, margin_amount=amount, direction=direction)
+                if key == "slower":
+                    item["relative_difference"] = diff / l_mean if l_mean != 0 else float("nan")
+                    parts.append(f"{label} {diff * scale:+.{digits}f} {unit} ({amount:+.1f} %, {direction})")
+                else:
+                    gap = "" if short == "°" else " "
+                    parts.append(f"{label} {amount:+.1f}{gap}{short} ({direction})")
+            else:
+                item.update(difference=float("nan"), margin_amount=float("nan"), direction=NOT_MEASURABLE)
+                parts.append(f"{label} {NOT_MEASURABLE}")
+            items.append(item)
+        head = (f"{a.name} (BMI {a.meta['bmi']:.1f}, {a.meta.get('height_m', float('nan')):.2f} m; "
+                f"{', '.join(picks[a.name])}) vs {low.name}")
+        rows.append({"body": a.name, "why": picks[a.name], "bmi": a.meta["bmi"], "height_m": a.meta.get("height_m"),
+                     "items": items, "text": f"{head}: " + "; ".join(parts) + "."})
+    return {"base": low.name, "bodies": rows, "note": None}
 
 
 def _jsonable(value):
@@ -293,7 +442,8 @@ def analyze_run(
             if meta.get(key) is not None:
                 tracking[key] = float(meta[key]) if key == "success_rate" else int(meta[key])
         gait = analyze_gait(rollout, index, skip_seconds=skip_seconds, **gait_options)
-        analyses.append(BodyAnalysis(name, meta, tracking, gait))
+        effort = joint_effort_module.joint_effort(rollout, index)
+        analyses.append(BodyAnalysis(name, meta, tracking, gait, effort))
     if reference_rollout is None:
         # The base body's own retargeted reference (the first body when none is called "base").
         entries = _entries(rollouts)
@@ -344,6 +494,8 @@ def write_report(
     run_dir.mkdir(parents=True, exist_ok=True)
     analyses, ref_gait, ref_meta = analyze_run(rollouts, reference_rollout, metadata, skip_seconds, **gait_options)
     comparison = literature_comparison(analyses, base)
+    summary = literature_summary(comparison)
+    small = small_bodies(analyses, base)
     clip = _entries(rollouts)[0][1].clip_name
 
     plot_gait_cycle(
@@ -368,9 +520,11 @@ def write_report(
                 "mean_knee_curve_deg": _mean_curve(a.gait.knee_curves),
                 "mean_root_curve": _mean_curve(a.gait.root_curves),
                 "mean_com_curve": _mean_curve(a.gait.com_curves),
+                "joint_effort": a.effort,
             }
             for a in analyses
         },
+        "joint_effort": _effort_header(analyses),
         "reference": None
         if ref_gait is None
         else {
@@ -381,11 +535,14 @@ def write_report(
             "mean_root_curve": _mean_curve(ref_gait.root_curves),
         },
         "literature": comparison,
+        "literature_summary": summary,
+        "small_bodies": small,
         "figures": {"gait_cycle": GAIT_FIGURE, "gait_vs_bmi": BMI_FIGURE},
     }
     atomic_write_text(run_dir / METRICS_FILE, json.dumps(_jsonable(metrics), indent=2, allow_nan=False) + "\n")
 
-    text = _markdown(title or f"Biomechanics report: {clip}", analyses, ref_gait, ref_meta, comparison, skip_seconds)
+    text = _markdown(title or f"Biomechanics report: {clip}", analyses, ref_gait, ref_meta, comparison, skip_seconds,
+                     summary, small)
     return atomic_write_text(run_dir / REPORT_FILE, text)
 
 
@@ -508,7 +665,80 @@ def _termination_text(analyses: list[BodyAnalysis]) -> str:
     return f"{head}: {items}. Their metrics cover only the frames up to the termination."
 
 
-def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> str:
+def _effort_header(analyses: list[BodyAnalysis]) -> dict:
+    """``metrics.json`` → ``joint_effort``: whether any body has it, the threshold, and the note when not."""
+    available = [a for a in analyses if a.effort and a.effort.get("available")]
+    note = None
+    if not available:
+        notes = [a.effort["note"] for a in analyses if a.effort and a.effort.get("note")]
+        note = notes[0] if notes else joint_effort_module.NO_LIMIT_NOTE
+    return {
+        "available": bool(available),
+        "at_limit": joint_effort_module.AT_LIMIT,
+        "bodies": [a.name for a in available],
+        "note": note,
+    }
+
+
+_EFFORT_COLUMNS = ("hip", "knee", "ankle")
+
+
+def _effort_cell(group: dict | None) -> str:
+    if not group or not np.isfinite(group.get("frames_at_limit_fraction", np.nan)):
+        return "–"
+    return f"{100.0 * group['frames_at_limit_fraction']:.1f} % / {group['peak_torque_over_limit']:.2f}"
+
+
+def _effort_lines(analyses: list[BodyAnalysis]) -> list[str]:
+    header = _effort_header(analyses)
+    lines = ["## Joint effort", ""]
+    if not header["available"]:
+        return lines + [header["note"], ""]
+    lines += [
+        f"Per cell: % of the body's live frames (before its first termination) in which some torque component "
+        f"of the joint is at its limit (|τ_k| ≥ {header['at_limit']:g} · limit) / peak |τ_k| / limit; left and "
+        "right merged (the larger of the two). **most at limit**: the actuated joint with the largest share of "
+        "frames at the limit. **peak ‖τ‖/(M g L)**: the largest joint torque over body weight × leg length "
+        "(hip height at rest).",
+        "",
+        "| body | live frames | " + " | ".join(_EFFORT_COLUMNS) + " | most at limit | peak ‖τ‖/(M g L) |",
+        "|" + "---|" * (len(_EFFORT_COLUMNS) + 4),
+    ]
+    for a in analyses:
+        e = a.effort
+        if not e or not e.get("available"):
+            lines.append(f"| {a.name} | – | " + " | ".join("–" for _ in _EFFORT_COLUMNS) + " | – | – |")
+            continue
+        joints = {n: j for n, j in e["joints"].items() if np.isfinite(j["frames_at_limit_fraction"])}
+        most = max(joints, key=lambda n: joints[n]["frames_at_limit_fraction"]) if joints else None
+        strongest = max(joints, key=lambda n: joints[n]["peak_torque_over_mgl"]) if joints else None
+        most_cell = "–" if most is None else f"{most} {100.0 * joints[most]['frames_at_limit_fraction']:.1f} %"
+        mgl_cell = "–" if strongest is None else f"{joints[strongest]['peak_torque_over_mgl']:.3f} ({strongest})"
+        lines.append(
+            f"| {a.name} | {e['live_frames']} | "
+            + " | ".join(_effort_cell(e["groups"].get(g)) for g in _EFFORT_COLUMNS)
+            + f" | {most_cell} | {mgl_cell} |"
+        )
+    missing = [a.name for a in analyses if not a.effort or not a.effort.get("available")]
+    if missing:
+        lines += ["", f"No torque limits or torques recorded for: {', '.join(missing)}."]
+    return lines + [""]
+
+
+def _small_lines(small: dict) -> list[str]:
+    lines = ["### Small bodies against base", ""]
+    if not small["bodies"]:
+        return lines + [f"Not computed: {small['note']}.", ""]
+    lines += [
+        f"The same four numbers for the smallest bodies against {small['base']}, small body minus "
+        f"{small['base']} (no pass/fail; in parentheses the direction: \"faster\" = the small body walks "
+        "faster than it):",
+        "",
+    ]
+    return lines + [f"- {row['text']}" for row in small["bodies"]] + [""]
+
+
+def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds, summary=None, small=None) -> str:
     lines = [f"# {title}", ""]
     lines += [
         f"{len(analyses)} bodies. Gait cycles run from a left heel strike to the next; the first "
@@ -567,6 +797,7 @@ def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> 
         '"height" = foot-height threshold).',
         "",
     ]
+    lines += _effort_lines(analyses)
     lines += [
         "## Figures",
         "",
@@ -595,7 +826,14 @@ def _markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds) -> 
             f"Computed by comparing the highest-BMI body ({comparison[0]['high']}) with {comparison[0]['low']}."
         )
         lines.append("")
+    summary = summary or literature_summary(comparison)
+    lines += [
+        f"**{summary['text']}** Margins (acceptance criteria): speed ≥ 5 % lower, step width ≥ 2 cm wider, "
+        "stance ≥ 2 percentage points longer, knee loading-response peak flexion ≥ 3° lower.",
+        "",
+    ]
     for item in comparison:
         lines.append(f"- {item['text']}")
     lines.append("")
+    lines += _small_lines(small or small_bodies(analyses))
     return "\n".join(lines)

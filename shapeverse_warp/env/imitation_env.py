@@ -25,6 +25,7 @@ import warp as wp
 
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.body.strength import STRENGTH_JOINT, relative_strength
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import imitation as ki
 from shapeverse_warp.motion.clip import MotionClip
@@ -33,11 +34,12 @@ from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, Sim
 from shapeverse_warp.sim.graph import FrameGraph
 from shapeverse_warp.sim.world import CharacterWorlds
 from shapeverse_warp.validation import future_frames as check_future_frames
+from shapeverse_warp.validation import timing as check_timing
 
 __all__ = ["REWARD_COLUMN", "REWARD_TERMS", "TERMINATION_CAUSES", "EnvConfig", "ImitationEnv", "RewardConfig",
            "shape_features", "shape_state", "theta_of"]
 
-REWARD_TERMS = ("pose", "velocity", "end_effector", "com", "imitation", "energy", "theta", "total")
+REWARD_TERMS = ("pose", "velocity", "end_effector", "com", "imitation", "energy", "theta", "total", "timing")
 """Columns of ``ImitationEnv.reward_terms`` (and the keys logged as ``reward/<term>``), in the order
 ``reward_kernel`` writes them."""
 
@@ -59,11 +61,22 @@ def shape_features(bodies: BodyBatch) -> np.ndarray:
     return np.concatenate([length, bodies.capsule_radius], axis=1)
 
 
-def theta_of(betas: np.ndarray, base_betas: np.ndarray, cfg: RewardConfig) -> np.ndarray:
-    """θ per body from the shape distance to the base body; 0 for the base body itself."""
-    k = min(betas.shape[1], len(base_betas))
-    distance = np.linalg.norm(betas[:, :k] - np.asarray(base_betas)[None, :k], axis=1)
-    return np.minimum(cfg.theta_max, cfg.theta_scale * distance).astype(np.float32)
+def theta_of(betas: np.ndarray, base_betas: np.ndarray, cfg: RewardConfig,
+             strength: np.ndarray | None = None) -> np.ndarray:
+    """θ per body; 0 for the base body itself. ``reward.theta_mode``: ``similar``, from the shape distance to the
+    base body; ``need``, from the girth above the base body's and the strength deficit (``strength``: FFM/(M·L)
+    relative to the base body, (N,), from :func:`shapeverse_warp.body.strength.relative_strength`)."""
+    base_betas = np.asarray(base_betas, dtype=np.float64)
+    if cfg.theta_mode == "similar":
+        k = min(betas.shape[1], len(base_betas))
+        distance = np.linalg.norm(betas[:, :k] - base_betas[None, :k], axis=1)
+        return np.minimum(cfg.theta_max, cfg.theta_scale * distance).astype(np.float32)
+    if strength is None:
+        raise ValueError("theta_of: the need θ needs each body's relative strength")
+    girth = np.maximum(0.0, betas[:, 1] - base_betas[1]) if betas.shape[1] > 1 else np.zeros(len(betas))
+    deficit = np.maximum(0.0, 1.0 - np.asarray(strength, dtype=np.float64))
+    need = girth + cfg.theta_strength_scale * deficit
+    return np.minimum(cfg.theta_max, cfg.theta_scale * need).astype(np.float32)
 
 
 class ImitationEnv:
@@ -75,19 +88,23 @@ class ImitationEnv:
         env_cfg, reward_cfg, sim_cfg, control_cfg: settings.
         base_betas: β of the base body B (θ = 0 there).
         base_subtree_mass: m_J of the base body [kg], (B,), for gain scaling.
+        base_body: the base body as a one-body BodyBatch (the ``need`` θ's strength reference; default: the
+            ``base`` preset).
         shape_mean, shape_std: population statistics of :func:`shape_features`, (2B,).
         device: Warp device ("cpu", "cuda:0").
     """
 
     def __init__(self, bodies: BodyBatch, clip: MotionClip, env_cfg: EnvConfig, reward_cfg: RewardConfig,
                  sim_cfg: SimConfig, control_cfg: ControlConfig, base_betas: np.ndarray,
-                 base_subtree_mass: np.ndarray, shape_mean: np.ndarray, shape_std: np.ndarray, device=None):
+                 base_subtree_mass: np.ndarray, shape_mean: np.ndarray, shape_std: np.ndarray, device=None,
+                 base_body: BodyBatch | None = None):
         reward_cfg.validate()
         if env_cfg.num_envs < 1:
             raise ConfigError(f"env.num_envs: must be >= 1, got {env_cfg.num_envs}")
         if bodies.count != env_cfg.num_envs:
             raise ConfigError(f"env.num_envs is {env_cfg.num_envs} but {bodies.count} bodies were given")
         check_future_frames("env.future_frames", list(env_cfg.future_frames))
+        check_timing(env_cfg)
         self.cfg = env_cfg
         self.reward_cfg = reward_cfg
         self.wp_device = wp.get_device(device)
@@ -97,6 +114,11 @@ class ImitationEnv:
         self.clip = clip
         self.base_betas = np.asarray(base_betas, dtype=np.float64)
         self.base_subtree_mass = np.asarray(base_subtree_mass, dtype=np.float64)
+        if base_body is None:
+            from shapeverse_warp.body.select import resolve_bodies
+
+            base_body = resolve_bodies(["base"])
+        self.base_body = base_body
         self.shape_mean = np.asarray(shape_mean, dtype=np.float64)
         self.shape_std = np.maximum(np.asarray(shape_std, dtype=np.float64), 1e-6)
 
@@ -109,6 +131,7 @@ class ImitationEnv:
         self.control = self.sim.control()
         self.frame_dt = self.sim.frame_dt
         types = self.sim.joint_types_np
+        self.free_timing = env_cfg.timing == "free"
         self._setup_actions(types, control_cfg)
         body_count = skeleton.BODY_COUNT
         self.shape_size = 2 * body_count
@@ -134,10 +157,16 @@ class ImitationEnv:
         self.ref_time = wp.zeros(n, dtype=float, device=dev)
         self.episode_length = wp.zeros(n, dtype=int, device=dev)
         self.step_counter = wp.zeros(1, dtype=int, device=dev)
+        self.rate = wp.ones(n, dtype=float, device=dev)  # clip rate ρ per env (1 unless the timing is free)
+        self.rate_t = wp.to_torch(self.rate)
         self.all_envs = wp.ones(n, dtype=int, device=dev)
         self.start_phase = wp.zeros(n, dtype=float, device=dev)
         self._weights = wp.array(np.asarray(reward_cfg.weights, dtype=np.float32), dtype=float, device=dev)
         self._scales = wp.array(np.asarray(reward_cfg.scales, dtype=np.float32), dtype=float, device=dev)
+        weights = reward_cfg.joint_weights()
+        self._joint_weight = wp.array(
+            np.array([0.0 if STRENGTH_JOINT[name] is None else weights[STRENGTH_JOINT[name]]
+                      for name in skeleton.BODY_NAMES], dtype=np.float32), dtype=float, device=dev)
         self._end_effectors = wp.array([skeleton.body_index(b) for b in skeleton.END_EFFECTORS], dtype=int,
                                        device=dev)
         self._is_foot = wp.array([int(b in skeleton.FOOT_BODIES) for b in skeleton.BODY_NAMES], dtype=int,
@@ -186,7 +215,8 @@ class ImitationEnv:
             elif jtype == skeleton.JOINT_REVOLUTE:
                 action_body.append(b)
                 action_component.append(0)
-        self.num_actions = len(action_body)
+        # The free timing's clip rate is the last action (no body: scatter_action skips it).
+        self.num_actions = len(action_body) + int(self.free_timing)
         self._action_body = wp.array(action_body, dtype=int, device=self.wp_device)
         self._action_component = wp.array(action_component, dtype=int, device=self.wp_device)
         self.action_scale = float(control_cfg.action_scale)
@@ -197,7 +227,8 @@ class ImitationEnv:
         f32 = np.float32
         self.bodies = bodies
         self.reference = ReferenceMotion(self.clip, bodies, device=dev, joint_types=self.sim.joint_types_np)
-        self.theta_np = theta_of(bodies.betas, self.base_betas, self.reward_cfg)
+        self.theta_np = theta_of(bodies.betas, self.base_betas, self.reward_cfg,
+                                 relative_strength(bodies, self.base_body))
         self._shape_theta = wp.array(self.theta_np, dtype=float, device=dev)
         self._theta = wp.array(self.theta_np, dtype=float, device=dev)  # this episode's θ per env
         self._subtree_mass = wp.array(bodies.subtree_mass.astype(f32), dtype=float, device=dev)
@@ -267,13 +298,23 @@ class ImitationEnv:
         """Reference at the next frame (clip time + dt) into ``ref_next`` and at each future frame (clip time
         + k·dt) into ``ref_future`` (only the envs of ``mask``). Looping clips wrap, others clamp, as
         ``ReferenceMotion.evaluate`` does for any clip time."""
-        wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[self.frame_dt, self.ref_time],
+        wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[self.frame_dt, self.rate, self.ref_time],
                   outputs=[self._next_time], device=self.wp_device)
         self.reference.evaluate(self._next_time, self.ref_next, mask)
+        self._scale_velocities(self.ref_next, mask)
         for k, ref in zip(self.future_frames, self.ref_future, strict=True):
-            wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[k * self.frame_dt, self.ref_time],
+            wp.launch(ki.offset_time_kernel, dim=self.num_envs, inputs=[k * self.frame_dt, self.rate, self.ref_time],
                       outputs=[self._future_time], device=self.wp_device)
             self.reference.evaluate(self._future_time, ref, mask)
+            self._scale_velocities(ref, mask)
+
+    def _scale_velocities(self, ref, mask):
+        """Reference velocities at the env's clip rate (free timing only; ρ = 1 otherwise)."""
+        if not self.free_timing:
+            return
+        wp.launch(ki.scale_reference_velocity_kernel, dim=(self.num_envs, skeleton.BODY_COUNT),
+                  inputs=[self.rate, self.all_envs if mask is None else mask],
+                  outputs=[ref.body_lin_vel, ref.body_ang_vel, ref.joint_ang_vel], device=self.wp_device)
 
     def _launch_reset(self, mask):
         """Reset masked envs at a new phase: reference state initialization, masked, on device."""
@@ -281,6 +322,7 @@ class ImitationEnv:
                   inputs=[int(self.cfg.seed), self.clip_duration, int(self.cfg.random_start), self.start_phase,
                           mask, self.step_counter],
                   outputs=[self.ref_time, self.episode_length], device=self.wp_device)
+        wp.launch(ki.reset_rate_kernel, dim=self.num_envs, inputs=[mask], outputs=[self.rate], device=self.wp_device)
         wp.launch(ki.reset_theta_kernel, dim=self.num_envs,
                   inputs=[int(self.cfg.seed), self._theta_probability, self._shape_theta, mask, self.step_counter],
                   outputs=[self._theta], device=self.wp_device)
@@ -298,18 +340,29 @@ class ImitationEnv:
                   inputs=[self._action_body, self._action_component, self.action_scale, self.action_clip,
                           self.actions],
                   outputs=[self.control.action], device=dev)
+        if self.free_timing:
+            # The policy's clip rate for this frame; the frame's reference follows it.
+            wp.launch(ki.rate_from_action_kernel, dim=n,
+                      inputs=[self.num_actions - 1, float(self.cfg.rate_scale), float(self.cfg.rate_range[0]),
+                              float(self.cfg.rate_range[1]), self.action_clip, self.actions],
+                      outputs=[self.rate], device=dev)
+            self._evaluate_next()
         # PD targets: the reference at the frame being stepped to, ``ref_next`` (every reset, step and
-        # state load ends with it evaluated at clip time + dt, so it is not evaluated again here).
+        # state load ends with it evaluated at clip time + ρ·dt; with free timing it was just re-evaluated at
+        # the rate this action chose).
         self.sim.set_reference(self.control, self.ref_next)
         self.sim.step(self.state, self.state_next, self.control)
         self.state.assign(self.state_next)
-        wp.launch(ki.advance_time_kernel, dim=n, inputs=[self.frame_dt, self.ref_time],
+        wp.launch(ki.advance_time_kernel, dim=n, inputs=[self.frame_dt, self.rate, self.ref_time],
                   outputs=[self.ref_time, self.episode_length], device=dev)
         self.sim.read_state(self.state)
         ref = self.ref_next  # evaluated at the new time
         wp.launch(ki.reward_kernel, dim=n,
                   inputs=[self._weights, self._scales, float(self.reward_cfg.energy_k), self._theta,
                           self._subtree_mass, self._body_mass, self._body_com, self._end_effectors,
+                          int(self.reward_cfg.energy == "effort"), float(self.reward_cfg.effort_k),
+                          self.control.torque_limit, self._joint_weight, int(self.reward_cfg.feet == "heading"),
+                          float(self.reward_cfg.lateral_freedom), float(self.reward_cfg.timing_scale), self.rate,
                           self.sim.body_pos, self.sim.body_quat, self.sim.body_ang_vel, self.sim.local_q,
                           self.sim.local_ang_vel, self.control.torque, ref.body_pos, ref.body_quat, ref.body_ang_vel,
                           ref.joint_q, ref.joint_ang_vel],
@@ -399,6 +452,7 @@ class ImitationEnv:
             "episode_length": self.episode_length.numpy().copy(),
             "step_counter": self.step_counter.numpy().copy(),
             "theta": self._theta.numpy().copy(),
+            "rate": self.rate.numpy().copy(),
         }
 
     def load_state_dict(self, state: dict):
@@ -411,6 +465,8 @@ class ImitationEnv:
         self.step_counter.assign(state["step_counter"])
         if "theta" in state:
             self._theta.assign(state["theta"])
+        if "rate" in state:
+            self.rate.assign(state["rate"])
         self.sim.refresh_kinematics(self.state)
         self.sim.read_state(self.state)
         self._evaluate_next()

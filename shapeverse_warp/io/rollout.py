@@ -31,6 +31,7 @@ class Rollout:
         reward_terms: optional per-frame reward terms, name -> array of shape (T, N).
         done: optional per-frame flag, shape (T, N): the character has terminated (fall, contact, tracking
             failure or invalid state) at or before this frame; a time limit is not a termination.
+        torque_limit: optional joint torque limits [N m], shape (N, B), 0 for the root.
     """
 
     fps: float
@@ -47,6 +48,7 @@ class Rollout:
     joint_velocity: np.ndarray | None = None
     reward_terms: dict[str, np.ndarray] = field(default_factory=dict)
     done: np.ndarray | None = None
+    torque_limit: np.ndarray | None = None
 
     def __post_init__(self):
         t, n = self.body_pos.shape[:2]
@@ -88,6 +90,7 @@ class Rollout:
             joint_q=pick(self.joint_q), foot_contact=pick(self.foot_contact), torque=pick(self.torque),
             joint_velocity=pick(self.joint_velocity),
             reward_terms={k: pick(v) for k, v in self.reward_terms.items()}, done=pick(self.done),
+            torque_limit=pick(self.torque_limit, axis=0),
         )
 
 

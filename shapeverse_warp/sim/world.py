@@ -33,6 +33,7 @@ from shapeverse_warp.body.skeleton import (
     joint_types,
     subtree_sum,
 )
+from shapeverse_warp.body.strength import torque_limits
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.kernels import sim_state
@@ -157,6 +158,8 @@ class CharacterWorlds:
 
         self.cfg = sim_cfg or SimConfig()
         self.control_cfg = control_cfg or ControlConfig()
+        self.control_cfg.strength_table()  # validates the strength model and table
+        self._clamp_total = int(self.control_cfg.strength == "muscle")
         if self.cfg.substeps < 1:
             raise ConfigError(f"sim.substeps: must be >= 1, got {self.cfg.substeps}")
         if self.cfg.fps <= 0:
@@ -357,7 +360,8 @@ class CharacterWorlds:
             radius[idx] = bodies.capsule_radius + bodies.capsule_half_length
             model.shape_collision_radius.assign(radius)
 
-        # Gains scaled by the mass each joint carries, relative to the base body.
+        # Gains scaled by the mass each joint carries, relative to the base body; limits from muscle (fat-free
+        # mass) or, with ``similar`` strength, scaled like the gains.
         subtree = bodies.subtree_mass
         base = subtree.mean(axis=0) if base_subtree_mass is None else np.asarray(base_subtree_mass, dtype=np.float64)
         ratio = subtree / np.maximum(base, 1e-9) if self.control_cfg.scale_with_subtree_mass else np.ones_like(subtree)
@@ -370,6 +374,8 @@ class CharacterWorlds:
             if group is None:
                 continue
             kp[:, i], kd[:, i], limit[:, i] = (np.array(gains[group]) * ratio[:, i : i + 1]).T
+        if self.control_cfg.strength == "muscle":
+            limit = torque_limits(bodies, self.control_cfg.strength_table())
         self._gains = (kp.astype(np.float32), kd.astype(np.float32), limit.astype(np.float32))
         if control is not None:
             self._write_gains(control)
@@ -519,7 +525,8 @@ class CharacterWorlds:
             dim=(self.world_count, self.body_count),
             inputs=[self.joint_type, self.coord_start, self.dof_start, self.coord_count, self.dof_count,
                     control.kp, control.kd, control.torque_limit, int(self.control_cfg.damping_in_solver),
-                    state.joint_q, state.joint_qd, control.target_joint_q, control.target_joint_angle,
+                    self._clamp_total, state.joint_q, state.joint_qd, control.target_joint_q,
+                    control.target_joint_angle,
                     control.target_joint_vel, control.prev_joint_q, control.prev_joint_angle, control.prev_joint_vel,
                     control.prev_valid, float(blend), float(self.frame_dt), self._limit_lower, self._limit_upper,
                     control.feedforward, control.action],
