@@ -2,7 +2,8 @@
 # Every GPU step of a session in one call, on a machine prepared as ../shared/GPU.md describes (wheels
 # staged into /tmp/site, /tmp/wh/env.sh written). Logs and result lines go to $OUT (or ./gpu-out).
 #
-#   bash benchmarks/gpu_session.sh [tests|bench|settings|envbench|levers|learner|ttq|theta|theta_eval|all]
+#   bash benchmarks/gpu_session.sh [tests|bench|settings|envbench|levers|learner|ttq|theta|theta_eval|physio|
+#                                   physio_theta|physio_ablation|all]
 #   (default: all = tests + bench)
 #
 # One mode per device call (each stays under the 10-minute limit of a call): tests (CUDA kernel tests), bench
@@ -12,7 +13,10 @@
 # step, raw physics, contacts, per-kernel breakdown, the nv_humanoid anchor; plus an earlier commit's env step
 # when its export is carried in .whl/before), learner (PPO samples/s per learner setting at 8192 envs, and the
 # earlier commit's), theta (θ-conditioned training from the shipped policy,
-# the policy returned in $OUT), theta_eval (that policy on 50 unseen random bodies; needs theta first).
+# the policy returned in $OUT), theta_eval (that policy on 50 unseen random bodies; needs theta first),
+# physio (the population from scratch with the shipped physiology, docs/PHYSIOLOGY.md; resumes across calls;
+# the stripped policy and the metrics come back), physio_theta (the θ-conditioned population warm-started
+# from physio's policy), physio_ablation (ABLATION="control.strength=similar" ... from scratch, TAG names it).
 #
 # Staging: each device call carries one wheel part plus the project's tree (64 MiB in all); after
 # ../shared/tools/gpu-wheels.sh, `python benchmarks/wheel_parts.py` moves and cuts files so every part fits
@@ -134,6 +138,35 @@ if [[ $what == theta_eval ]]; then
     hydra.run.dir=/tmp/theta_eval > "$out/theta_eval.txt" 2>&1
   cp /tmp/theta_eval/evaluation.json "$out/theta_eval.json" 2>/dev/null
   tail -2 "$out/theta_eval.txt" | cut -c1-600
+fi
+if [[ $what == physio ]]; then
+  # PHYSIO_WALL seconds of training in this call (the first call on a fresh machine also compiles, ~200 s).
+  timeout 585 python benchmarks/time_to_quality.py --run-dir /tmp/physio --mark-s ${PHYSIO_MARK:-120} \
+    --max-wall-s ${PHYSIO_WALL:-300} --until never --tag physiology --export /tmp/physio/walk_physiology.pt \
+    +experiment=population train.device=cuda:0 train.init=scratch > "$out/physio.txt" 2>&1
+  cp /tmp/physio/walk_physiology.pt "$out/" 2>/dev/null
+  cp /tmp/physio/metrics.csv "$out/physio_metrics.csv" 2>/dev/null
+  grep -h '^{' "$out/physio.txt" | cut -c1-600
+  tail -2 "$out/physio.txt"
+fi
+if [[ $what == physio_theta ]]; then
+  timeout 585 python benchmarks/time_to_quality.py --run-dir /tmp/physio_theta --mark-s 150 \
+    --max-wall-s ${THETA_WALL:-420} --until never --tag physiology_theta --export /tmp/physio_theta/walk_theta.pt \
+    +experiment=theta_population train.device=cuda:0 train.init=/tmp/physio/walk_physiology.pt \
+    > "$out/physio_theta.txt" 2>&1
+  cp /tmp/physio_theta/walk_theta.pt "$out/walk_physiology_theta.pt" 2>/dev/null
+  grep -h '^{' "$out/physio_theta.txt" | cut -c1-600
+  tail -2 "$out/physio_theta.txt"
+fi
+if [[ $what == physio_ablation ]]; then
+  # shellcheck disable=SC2086
+  timeout 585 python benchmarks/time_to_quality.py --run-dir "/tmp/ablation_${TAG:-ablation}" --mark-s 120 \
+    --max-wall-s ${ABLATION_WALL:-420} --until never --tag "${TAG:-ablation}" \
+    --export "/tmp/ablation_${TAG:-ablation}/policy.pt" +experiment=population train.device=cuda:0 \
+    train.init=scratch ${ABLATION:-} > "$out/ablation_${TAG:-ablation}.txt" 2>&1
+  cp "/tmp/ablation_${TAG:-ablation}/policy.pt" "$out/ablation_${TAG:-ablation}.pt" 2>/dev/null
+  grep -h '^{' "$out/ablation_${TAG:-ablation}.txt" | cut -c1-600
+  tail -2 "$out/ablation_${TAG:-ablation}.txt"
 fi
 cp benchmarks/results/*.jsonl "$out/" 2>/dev/null
 exit 0
