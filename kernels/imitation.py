@@ -494,11 +494,12 @@ def scatter_action_kernel(
 ):
     """Policy action vector (env, action_count) -> PD offsets per body: clip, scale [rad], and place
     each entry at (body, component); hinges use component 0. One thread per env (entries of one body
-    are written by the same thread)."""
+    are written by the same thread). Columns past ``action_body`` (the free timing's clip rate) are not
+    joint offsets and are skipped."""
     env = wp.tid()
     for b in range(body_action_out.shape[1]):
         body_action_out[env, b] = wp.vec3(0.0, 0.0, 0.0)
-    for k in range(actions.shape[1]):
+    for k in range(action_body.shape[0]):
         a = wp.clamp(actions[env, k], -action_clip, action_clip) * action_scale
         b = action_body[k]
         v = body_action_out[env, b]

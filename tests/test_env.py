@@ -150,8 +150,10 @@ def test_set_bodies_rewrites_solver_masses_in_place(device):
     after = env.sim.solver_body_mass()
     np.testing.assert_allclose(after, new.mass, rtol=1e-5)
     np.testing.assert_allclose(after.sum(axis=1), [100.0, 52.0, 70.0], atol=0.5)
-    # θ follows the new bodies: the base body now sits in env 2.
-    assert env.theta_np[2] == 0.0 and (env.theta_np[:2] > 0).all()
+    # θ follows the new bodies: the base body now sits in env 2, large_1 (heavier and weaker for its weight)
+    # in env 0. The default (``need``) θ counts only girth above the base body and a strength deficit, so
+    # small_2 (thinner than base, BMI 18.0, stronger for its weight) has θ = 0 like the base body.
+    assert env.theta_np[2] == 0.0 and env.theta_np[0] > 0 and env.theta_np[1] == 0.0
     times = env.ref_time.numpy()
     want = env.reference.evaluate_times([times[0]], body=0)
     np.testing.assert_allclose(env.sim.body_pos.numpy()[0], want["body_pos"][0], atol=1e-4)

@@ -78,10 +78,16 @@ def test_future_reference_kernel_matches_twin_and_the_next_frame_block(rng):
 
 def _run(future_frames):
     """A scripted episode on 3 envs (θ observed): reset, 2 steps, a displaced root that ends env 1 alone (it
-    resets), 3 steps that time out envs 0 and 2 (env 1 runs on). Returns the env and one record per observation."""
+    resets), 3 steps that time out envs 0 and 2 (env 1 runs on). Returns the env and one record per observation.
+
+    ``env.timing=similar``: the clip plays at its own clock (ρ = 1), so the future frames lie at t + k·dt (with
+    the default free timing the last action would set ρ, and they would lie at t + k·ρ·dt), and the action
+    size is the shipped walk_theta's (51: it was trained with ``physiology=similar``, its index entry says so),
+    which the warm-start test initializes into this env."""
     env = make_env(["base", "large_2"], "walk", EnvConfig(num_envs=3, seed=5, random_start=False,
                                                           max_episode_length=MAX_EPISODE, observe_theta=True,
-                                                          future_frames=list(future_frames)), device="cpu")
+                                                          future_frames=list(future_frames), timing="similar"),
+                   device="cpu")
     env.set_start_phases(PHASES)
     sim = env.sim
     records = []

@@ -481,6 +481,13 @@ def test_action_and_target_kernels_match_twins(device, rng):
     want = ri.scatter_action(action_body, action_component, 0.5, 1.0, actions, B)
     np.testing.assert_allclose(out.numpy(), want, rtol=1e-6)
     assert np.abs(out.numpy()).max() == pytest.approx(0.5)
+    # A trailing clip-rate column (free timing) is not a joint offset: the same offsets, nothing read past
+    # the action table.
+    with_rate = np.concatenate([actions, np.full((env_count, 1), 0.7)], axis=1)
+    out_rate = _poison((env_count, B), wp.vec3)
+    wp.launch(ki.scatter_action_kernel, dim=env_count, inputs=[_i(action_body), _i(action_component), 0.5, 1.0,
+                                                               _f(with_rate)], outputs=[out_rate])
+    np.testing.assert_allclose(out_rate.numpy(), want, rtol=1e-6)
 
     ref_q = _unit_quats(rng, (env_count, B))
     axes = skeleton.joint_axes()

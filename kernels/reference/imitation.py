@@ -259,7 +259,7 @@ def count_step(counter):
 
 def scatter_action(action_body, action_component, action_scale, action_clip, actions, body_count):
     """Twin of ``scatter_action_kernel``: returns PD offsets (N, B, 3) [rad]."""
-    actions = np.asarray(actions, dtype=np.float64)
+    actions = np.asarray(actions, dtype=np.float64)[:, :len(action_body)]  # a trailing clip-rate column is not scattered
     out = np.zeros((actions.shape[0], body_count, 3))
     out[:, np.asarray(action_body), np.asarray(action_component)] = np.clip(actions, -action_clip,
                                                                             action_clip) * action_scale
