@@ -80,7 +80,7 @@ def main(argv=None) -> int:
     parser.add_argument("overrides", nargs="*", help="hydra overrides on top of +experiment=population "
                         "physiology=similar")
     parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--policy", default="pretrained:walk_population")
+    parser.add_argument("--policy", default="pretrained:walk_population_similar")
     parser.add_argument("--anchor", action="store_true", help="print the strength anchors s_J")
     parser.add_argument("--leg-percentile", type=float, default=97.5)
     parser.add_argument("--other-percentile", type=float, default=99.0)

@@ -116,7 +116,7 @@ class ControlConfig:
             stronger in absolute terms and weaker for its weight. ``similar``: the limits scale with m_J like
             the gains (every body equally strong for its weight) and clamp only the spring part.
         strength_per_ffm: s_J [N m per kg of FFM] by strength joint (hip, knee, ankle, toe, spine, neck, collar,
-            shoulder, elbow, wrist); entries override ``DEFAULT_STRENGTH_PER_FFM``.
+            shoulder, elbow, wrist); default ``DEFAULT_STRENGTH_PER_FFM`` (a joint left out keeps its default).
         damping_in_solver: apply the kd term as implicit joint damping in the solver (stable for any kd)
             instead of explicitly in joint_f; the reported torque includes it either way.
         action_scale: policy action (in [-1, 1] after clipping) -> PD target offset [rad].
@@ -134,7 +134,7 @@ class ControlConfig:
     gains: dict | None = None
     scale_with_subtree_mass: bool = True
     strength: str = "muscle"
-    strength_per_ffm: dict | None = None
+    strength_per_ffm: dict = field(default_factory=lambda: dict(DEFAULT_STRENGTH_PER_FFM))
     damping_in_solver: bool = True
     action_scale: float = 0.5
     action_clip: float = 1.0
@@ -194,8 +194,8 @@ class RewardConfig:
             weights ``effort_weights``. ``similar``: the paper's R_e = exp(−energy_k Σ_J ‖m_J τ_J‖²) with one k.
         effort_k: k of the ``effort`` form (dimensionless); calibrated so that the presets' mean R_e at θ = 0
             lies in 0.3–0.7 (scripts/calibrate_effort.py, docs/REWARD.md).
-        effort_weights: w_J by strength joint (``body.strength.STRENGTH_JOINT``); entries override
-            ``DEFAULT_EFFORT_WEIGHTS``.
+        effort_weights: w_J by strength joint (``body.strength.STRENGTH_JOINT``); default
+            ``DEFAULT_EFFORT_WEIGHTS`` (a joint left out keeps its default).
         feet: how the end-effector term judges hands and feet. ``heading``: their positions relative to the root
             in the character's heading frame, the lateral error free up to θ·``lateral_freedom`` (a body may
             choose its step width). ``similar``: world positions, no freedom.
@@ -219,7 +219,7 @@ class RewardConfig:
     # policy, the five presets, 5 s, CPU): mean E = 0.0903, k = ln 2 / mean = 7.68; mean R_e 0.42-0.65 per preset,
     # legs 96-97 % of Σ w_J ‖τ_J/τ_max‖² (docs/REWARD.md).
     effort_k: float = 7.7
-    effort_weights: dict | None = None
+    effort_weights: dict = field(default_factory=lambda: dict(DEFAULT_EFFORT_WEIGHTS))
     feet: str = "heading"
     lateral_freedom: float = 0.1
     timing_scale: float = 4.7

@@ -256,7 +256,7 @@ def _rate_range(name, value):
         _fail(name, value, "expected [ρ_min, ρ_max] with 0 < ρ_min <= 1 <= ρ_max")
 
 
-def _joint_table(allowed):
+def _joint_table(allowed, low_open=False):
     def check(name, value):
         if value is None:
             return
@@ -265,7 +265,7 @@ def _joint_table(allowed):
         for key, v in value.items():
             if key not in allowed:
                 _fail(f"{name}.{key}", v, f"unknown joint; joints: {sorted(allowed)}")
-            number(0.0, 1e4)(f"{name}.{key}", v)
+            number(0.0, 1e4, low_open=low_open)(f"{name}.{key}", v)
     return check
 
 
@@ -303,7 +303,7 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "gains": _gains, "scale_with_subtree_mass": boolean, "damping_in_solver": boolean,
         "action_scale": positive(10.0), "action_clip": positive(100.0), "gravity_compensation": boolean,
         "clamp_targets_to_limits": boolean, "interpolate_reference": boolean,
-        "strength": choice("muscle", "similar"), "strength_per_ffm": _joint_table(DEFAULT_STRENGTH_PER_FFM),
+        "strength": choice("muscle", "similar"), "strength_per_ffm": _joint_table(DEFAULT_STRENGTH_PER_FFM, low_open=True),
     },
     "reward": {
         "weights": sequence(number(0.0, 1e3), length=4), "scales": sequence(positive(1e6), length=4),

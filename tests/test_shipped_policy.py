@@ -31,23 +31,34 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 BODIES = ["base", "small_1", "large_2"]
 PHASES = [0.0, 1.0 / 3.0, 2.0 / 3.0]
 SECONDS = 5.0
-# Measured on the CPU at the shipped commit (10 s from clip time 0): base 39.2, small_1 37.4, large_2 45.0 mm;
-# over these 5 s and three phases: 34-47 mm. The bound leaves room for solver-level noise, not for a change
-# of gait.
-MPJPE_BOUND_MM = 55.0
+# walk_population (physiology=muscle), measured on the CPU over these 5 s: from clip time 0 it starts far from
+# the clip and catches up (base 98.4, small_1 90.9, large_2 84.5 mm), from the other two phases 27.5-38.0 mm.
+# Bounds per phase: room for solver-level noise, not for a change of gait.
+MPJPE_BOUND_MM = (115.0, 50.0, 50.0)
+# walk_population_similar (physiology=similar), measured at its commit (10 s from clip time 0): base 39.2,
+# small_1 37.4, large_2 45.0 mm; over these 5 s and three phases: 31-52 mm.
+SIMILAR_MPJPE_BOUND_MM = 60.0
 # walk_theta tracks less closely (its reward weights energy by θ up to 1), worst from clip time 0: measured
 # 62-87 mm from phase 0 and 41-50 mm from the other two for base, large_1, large_2.
 THETA_MPJPE_BOUND_MM = 100.0
 
 
-def _compose(overrides):
+def _physiology(policy_name: str) -> str:
+    """The physiology a shipped policy was trained with (its index entry's ``physiology``)."""
+    entry = pretrained.provenance(policy_name.partition(":")[2] or None)
+    return entry["physiology"]
+
+
+def _compose(overrides, physiology: str = "muscle"):
+    """The config a shipped policy acts in: the physiology it was trained with (``walk_population``: the shipped
+    ``muscle``; ``walk_population_similar`` and ``walk_theta``: the earlier ``similar`` pipeline, 51 actions)."""
     register()
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
-        return compose(config_name="config", overrides=overrides)
+        return compose(config_name="config", overrides=[f"physiology={physiology}", *overrides])
 
 
 def _rollout(experiment: str, policy_name: str, bodies: list[str]):
-    cfg = _compose([f"+experiment={experiment}", "train.device=cpu"])
+    cfg = _compose([f"+experiment={experiment}", "train.device=cpu"], _physiology(policy_name))
     env = build_env(cfg, "cpu", body_specs=bodies, num_envs=len(bodies) * len(PHASES), random_start=False,
                     max_episode_length=10**9)
     env.set_start_phases(np.repeat(PHASES, len(bodies)))
@@ -57,7 +68,9 @@ def _rollout(experiment: str, policy_name: str, bodies: list[str]):
     return env, rollout_policy(env, policy, int(round(SECONDS / env.frame_dt)))
 
 
-def _assert_walks(env, rollout, bodies: list[str], mpjpe_bound_mm: float) -> None:
+def _assert_walks(env, rollout, bodies: list[str], mpjpe_bound_mm) -> None:
+    """Every env walks the whole rollout; ``mpjpe_bound_mm``: one bound, or one per phase of ``PHASES``."""
+    bounds = np.broadcast_to(np.asarray(mpjpe_bound_mm, dtype=float), (len(PHASES),))
     pelvis, head = skeleton.body_index("pelvis"), skeleton.body_index("head")
     ref_pos = rollout.reference_pos
     for i in range(env.num_envs):
@@ -68,7 +81,8 @@ def _assert_walks(env, rollout, bodies: list[str], mpjpe_bound_mm: float) -> Non
             sim_z, ref_z = rollout.body_pos[:, i, b, 2], ref_pos[:, i, b, 2]
             assert np.all(sim_z > 0.75 * ref_z), f"{name}: {skeleton.BODY_NAMES[b]} fell to {sim_z.min():.2f} m"
         err_mm = 1000.0 * np.linalg.norm(rollout.body_pos[:, i] - ref_pos[:, i], axis=-1).mean()
-        assert err_mm < mpjpe_bound_mm, f"{name}: MPJPE {err_mm:.1f} mm >= {mpjpe_bound_mm} mm"
+        bound = bounds[i // len(bodies)]
+        assert err_mm < bound, f"{name}: MPJPE {err_mm:.1f} mm >= {bound} mm"
         # It walks, not stands: the pelvis travels forward with the reference (≈ 1 m/s for the walk).
         travel = rollout.body_pos[-1, i, pelvis, 0] - rollout.body_pos[0, i, pelvis, 0]
         ref_travel = ref_pos[-1, i, pelvis, 0] - ref_pos[0, i, pelvis, 0]
@@ -76,8 +90,16 @@ def _assert_walks(env, rollout, bodies: list[str], mpjpe_bound_mm: float) -> Non
 
 
 def test_shipped_policy_keeps_bodies_walking_from_three_phases():
+    assert _physiology("pretrained") == "muscle"
     env, rollout = _rollout("population", "pretrained", BODIES)
     _assert_walks(env, rollout, BODIES, MPJPE_BOUND_MM)
+
+
+def test_earlier_population_policy_keeps_walking_with_the_similar_physiology():
+    """``pretrained:walk_population_similar``, kept for comparison, in the pipeline it was trained with."""
+    assert _physiology("pretrained:walk_population_similar") == "similar"
+    env, rollout = _rollout("population", "pretrained:walk_population_similar", BODIES)
+    _assert_walks(env, rollout, BODIES, SIMILAR_MPJPE_BOUND_MM)
 
 
 def test_theta_conditioned_policy_keeps_walking_at_shape_theta():
@@ -123,7 +145,8 @@ def test_pretrained_names_resolve_and_are_checked(tmp_path, monkeypatch):
 def test_the_guard_fails_when_the_action_layout_changes():
     """The same check on a changed control law (PD offsets twice as large per action unit): the walk is
     lost within a second, and the check says so."""
-    cfg = _compose(["+experiment=population", "train.device=cpu", "control.action_scale=1.0"])
+    cfg = _compose(["+experiment=population", "train.device=cpu", "control.action_scale=1.0"],
+                   _physiology("pretrained"))
     env = build_env(cfg, "cpu", body_specs=BODIES[:1], num_envs=1, random_start=False, max_episode_length=10**9)
     policy, _, _ = load_policy(resolve_checkpoint("pretrained"), device="cpu")
     rollout = rollout_policy(env, policy, int(round(2.0 / env.frame_dt)))

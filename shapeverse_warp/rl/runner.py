@@ -42,6 +42,10 @@ LATEST_NAME = "latest"
 
 
 # ----------------------------------------------------------------------------------------------- files
+
+_ACTION_HINT = (" (the free timing of physiology=muscle adds one action, the clip rate: a policy trained with "
+                "physiology=similar needs physiology=similar, docs/PHYSIOLOGY.md)")
+
 def resolve_checkpoint(path_or_dir: str | Path) -> Path:
     """A checkpoint file from a file path, a run directory (uses ``checkpoints/latest``), a checkpoints
     directory or its ``latest`` pointer file (follows ``latest``), or a shipped policy (``pretrained``,
@@ -684,7 +688,7 @@ class OnPolicyRunner:
         self._rollout_graph = None
         if int(data["num_actions"]) != self.num_actions:
             raise CheckpointError(f"{path}: num_actions is {data['num_actions']} in the checkpoint but "
-                                  f"{self.num_actions} in this env")
+                                  f"{self.num_actions} in this env{_ACTION_HINT}")
         if int(data["num_obs"]) != self.num_obs:
             if strict_obs:
                 raise CheckpointError(f"{path}: num_obs is {data['num_obs']} in the checkpoint but "
@@ -743,7 +747,7 @@ class OnPolicyRunner:
         self._rollout_graph = None  # as in load()
         if int(data["num_actions"]) != self.num_actions:
             raise CheckpointError(f"{path}: num_actions is {data['num_actions']} in the checkpoint but "
-                                  f"{self.num_actions} in this env")
+                                  f"{self.num_actions} in this env{_ACTION_HINT}")
         extra = self.num_obs - int(data["num_obs"])
         if extra < 0:
             raise CheckpointError(f"{path}: num_obs is {data['num_obs']} in the checkpoint but "
