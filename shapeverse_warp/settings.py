@@ -193,7 +193,7 @@ class RewardConfig:
             as a fraction of what the joint can exert (every body feels it, whatever its mass), per-joint
             weights ``effort_weights``. ``similar``: the paper's R_e = exp(−energy_k Σ_J ‖m_J τ_J‖²) with one k.
         effort_k: k of the ``effort`` form (dimensionless); calibrated so that the presets' mean R_e at θ = 0
-            lies in 0.3–0.7 (scripts/calibrate_effort.py, docs/REWARD.md).
+            lies in 0.3–0.7 (scripts/calibrate_physiology.py, docs/REWARD.md).
         effort_weights: w_J by strength joint (``body.strength.STRENGTH_JOINT``); default
             ``DEFAULT_EFFORT_WEIGHTS`` (a joint left out keeps its default).
         feet: how the end-effector term judges hands and feet. ``heading``: their positions relative to the root

@@ -146,16 +146,9 @@ def _step_response(t, theta_target, omega_n, zeta):
     return theta_target * (1.0 - decay * (np.cos(omega_d * t) + zeta / np.sqrt(1.0 - zeta**2) * np.sin(omega_d * t)))
 
 
-@pytest.mark.parametrize("damping_in_solver", [0, 1])
-def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
+def _hinge(device, inertia_zz: float, armature: float, solver_damping: float):
+    """One body on a z hinge from the world, no gravity, in MuJoCo-Warp: (model, solver)."""
     import newton
-
-    inertia_zz, armature = 0.05, 0.02  # [kg m^2]; MuJoCo adds armature to the joint's inertia
-    inertia = inertia_zz + armature
-    kp, zeta = 7.0, 0.3
-    kd = 2.0 * zeta * np.sqrt(kp * inertia)  # 0.42 N m s/rad
-    omega_n = np.sqrt(kp / inertia)  # 10 rad/s
-    theta_target, dt, duration = 0.5, 1.0e-3, 2.0
 
     builder = newton.ModelBuilder()
     link = builder.add_link(mass=1.0, com=wp.vec3(0.0), inertia=wp.mat33(0.08, 0, 0, 0, 0.08, 0, 0, 0, inertia_zz),
@@ -165,8 +158,21 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
     builder.add_articulation([joint])
     model = builder.finalize(device=device)
     model.set_gravity((0.0, 0.0, 0.0))
-    model.joint_damping.assign(np.array([kd if damping_in_solver else 0.0], np.float32))
-    solver = newton.solvers.SolverMuJoCo(model, integrator="implicitfast")
+    model.joint_damping.assign(np.array([solver_damping], np.float32))
+    return model, newton.solvers.SolverMuJoCo(model, integrator="implicitfast")
+
+
+@pytest.mark.parametrize("damping_in_solver", [0, 1])
+def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
+
+    inertia_zz, armature = 0.05, 0.02  # [kg m^2]; MuJoCo adds armature to the joint's inertia
+    inertia = inertia_zz + armature
+    kp, zeta = 7.0, 0.3
+    kd = 2.0 * zeta * np.sqrt(kp * inertia)  # 0.42 N m s/rad
+    omega_n = np.sqrt(kp / inertia)  # 10 rad/s
+    theta_target, dt, duration = 0.5, 1.0e-3, 2.0
+
+    model, solver = _hinge(device, inertia_zz, armature, kd if damping_in_solver else 0.0)
     state, state_next, control = model.state(), model.state(), model.control()
 
     one = {"dtype": float}
@@ -244,21 +250,11 @@ def test_total_torque_clamp_holds_a_saturated_hinge_at_its_limit(device, damping
     damping left to the implicit solver the kernel adds kd·ω_t and the solver takes kd·ω_(t+dt): implicit Euler
     then gives exactly ω' = ω + dt·limit / (I + dt·kd), the limit acting on an inertia larger by dt·kd (a lag
     of kd·Δω per substep, which vanishes when the saturated joint holds a load at constant speed)."""
-    import newton
 
     inertia_zz, armature = 0.05, 0.02
     inertia = inertia_zz + armature
     kp, kd, limit, dt = 500.0, 5.0, 2.0, 1.0e-3
-    builder = newton.ModelBuilder()
-    link = builder.add_link(mass=1.0, com=wp.vec3(0.0), inertia=wp.mat33(0.08, 0, 0, 0, 0.08, 0, 0, 0, inertia_zz),
-                            lock_inertia=True)
-    joint = builder.add_joint_revolute(-1, link, axis=wp.vec3(0.0, 0.0, 1.0), limit_lower=-10.0, limit_upper=10.0,
-                                       armature=armature)
-    builder.add_articulation([joint])
-    model = builder.finalize(device=device)
-    model.set_gravity((0.0, 0.0, 0.0))
-    model.joint_damping.assign(np.array([kd if damping_in_solver else 0.0], np.float32))
-    solver = newton.solvers.SolverMuJoCo(model, integrator="implicitfast")
+    model, solver = _hinge(device, inertia_zz, armature, kd if damping_in_solver else 0.0)
     one = {"dtype": float}
     zeros3 = wp.zeros((1, 1), dtype=wp.vec3)
     identity = wp.array(np.array([[[0.0, 0.0, 0.0, 1.0]]], np.float32), dtype=wp.quat)

@@ -17,7 +17,7 @@ mass W [kg] and BMI [kg/m²]:
     male:   FFM = 9270 · W / (6680 + 216 · BMI)
     female: FFM = 9270 · W / (8780 + 244 · BMI)
 
-(neutral: the mean of the two). The per-joint s_J are anchored on the walk (scripts/calibrate_strength.py):
+(neutral: the mean of the two). The per-joint s_J are anchored on the walk (scripts/calibrate_physiology.py --anchor):
 the heaviest preset works at its limits in the walk, the others have headroom in proportion to their
 relative strength.
 """
