@@ -140,7 +140,8 @@ if [[ $what == theta_eval ]]; then
   tail -2 "$out/theta_eval.txt" | cut -c1-600
 fi
 if [[ $what == physio ]]; then
-  # PHYSIO_WALL seconds of training in this call (the first call on a fresh machine also compiles, ~200 s).
+  # PHYSIO_WALL seconds of training in this call (per call; the first call on a fresh machine also compiles,
+  # ~130-190 s; keep start-up + PHYSIO_WALL + the marks' evaluations inside the device call's own limit).
   timeout 585 python benchmarks/time_to_quality.py --run-dir /tmp/physio --mark-s ${PHYSIO_MARK:-120} \
     --max-wall-s ${PHYSIO_WALL:-300} --until never --tag physiology --export /tmp/physio/walk_physiology.pt \
     +experiment=population train.device=cuda:0 train.init=scratch > "$out/physio.txt" 2>&1
@@ -168,5 +169,6 @@ if [[ $what == physio_ablation ]]; then
   grep -h '^{' "$out/ablation_${TAG:-ablation}.txt" | cut -c1-600
   tail -2 "$out/ablation_${TAG:-ablation}.txt"
 fi
-cp benchmarks/results/*.jsonl "$out/" 2>/dev/null
+# Only the result files this call wrote (a call brings back at most 8 files).
+find benchmarks/results -name '*.jsonl' -newer "$out/gpu.txt" -exec cp {} "$out/" \; 2>/dev/null
 exit 0

@@ -16,8 +16,9 @@ line is printed and appended to ``benchmarks/results/<date>-<device>.jsonl``:
     mpjpe_mm (body → mean over phases), walking (bodies with success ≥ 0.95), versions.
 
 It stops when every body walks (``--until walk``) or also tracks within ``--mpjpe-mm`` (``--until mpjpe``),
-or when ``--max-wall-s`` of training is spent in this call; the run state is saved in ``--run-dir`` so the
-next call (same arguments) resumes it, wall-clock included. ``--export PATH`` also writes the final
+or when ``--max-wall-s`` of training is spent in this call (per call, not in all); the run state is saved in
+``--run-dir`` at every mark and at the end, so the next call (same arguments) resumes it, wall-clock
+included. ``--export PATH`` also writes the final
 policy without optimizer and per-rank state (a few MB, for shipping).
 """
 
@@ -164,6 +165,11 @@ def main() -> int:
                 if done(row):
                     finished = True
                     break
+                # A checkpoint and the state at every mark: a call cut short (its machine taken back, a
+                # limit reached) loses at most one mark's training.
+                runner._save_to_log_dir()
+                run_dir.mkdir(parents=True, exist_ok=True)
+                state_file.write_text(json.dumps(state))
             wp.synchronize_device(dev)
             tick = time.time()
             runner.learn(args.chunk, save_interval=0, save_at_end=False)
