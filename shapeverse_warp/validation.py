@@ -303,7 +303,8 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "gains": _gains, "scale_with_subtree_mass": boolean, "damping_in_solver": boolean,
         "action_scale": positive(10.0), "action_clip": positive(100.0), "gravity_compensation": boolean,
         "clamp_targets_to_limits": boolean, "interpolate_reference": boolean,
-        "strength": choice("muscle", "similar"), "strength_per_ffm": _joint_table(DEFAULT_STRENGTH_PER_FFM, low_open=True),
+        "strength": choice("muscle", "similar"),
+        "strength_per_ffm": _joint_table(DEFAULT_STRENGTH_PER_FFM, low_open=True),
     },
     "reward": {
         "weights": sequence(number(0.0, 1e3), length=4), "scales": sequence(positive(1e6), length=4),

@@ -259,7 +259,8 @@ def count_step(counter):
 
 def scatter_action(action_body, action_component, action_scale, action_clip, actions, body_count):
     """Twin of ``scatter_action_kernel``: returns PD offsets (N, B, 3) [rad]."""
-    actions = np.asarray(actions, dtype=np.float64)[:, :len(action_body)]  # a trailing clip-rate column is not scattered
+    # A trailing clip-rate column (free timing) is not a joint offset.
+    actions = np.asarray(actions, dtype=np.float64)[:, :len(action_body)]
     out = np.zeros((actions.shape[0], body_count, 3))
     out[:, np.asarray(action_body), np.asarray(action_component)] = np.clip(actions, -action_clip,
                                                                             action_clip) * action_scale
