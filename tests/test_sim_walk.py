@@ -13,14 +13,15 @@ from shapeverse_warp.body.skeleton import BODY_NAMES
 PRESET_NAMES = ("small_1", "base", "large_2")
 
 
-def _track(device, gain_scale=1.0, self_collision=True):
+def _track(device, gain_scale=1.0, self_collision=True, strength="muscle"):
     from shapeverse_warp.body.select import resolve_bodies
     from shapeverse_warp.sim.tracking import scaled_gains, track_reference
     from shapeverse_warp.sim.world import ControlConfig, SimConfig
 
     bodies = resolve_bodies(list(PRESET_NAMES))
     return track_reference(bodies, "walk", SimConfig(self_collision=self_collision),
-                           ControlConfig(gains=scaled_gains(gain_scale)), seconds=2.0, device=device,
+                           ControlConfig(gains=scaled_gains(gain_scale), strength=strength), seconds=2.0,
+                           device=device,
                            base_index=PRESET_NAMES.index("base"))
 
 
@@ -30,7 +31,9 @@ def _worst(errors):
 
 
 def test_pd_tracks_the_retargeted_walk_within_3cm(device):
-    errors = _track(device, gain_scale=10.0, self_collision=False)
+    # The stiff gains need limits scaled with them (the gain table's, strength "similar"): the muscle limits
+    # bind at the walk's own demand, and a PD 10 times stiffer saturates them (toes and ankles 35-44 cm behind).
+    errors = _track(device, gain_scale=10.0, self_collision=False, strength="similar")
     assert np.isfinite(errors).all()
     assert errors.max() < 0.03, "worst bodies: " + _worst(errors)
 
