@@ -158,7 +158,6 @@ class ImitationEnv:
         self.episode_length = wp.zeros(n, dtype=int, device=dev)
         self.step_counter = wp.zeros(1, dtype=int, device=dev)
         self.rate = wp.ones(n, dtype=float, device=dev)  # clip rate ρ per env (1 unless the timing is free)
-        self.rate_t = wp.to_torch(self.rate)
         self.all_envs = wp.ones(n, dtype=int, device=dev)
         self.start_phase = wp.zeros(n, dtype=float, device=dev)
         self._weights = wp.array(np.asarray(reward_cfg.weights, dtype=np.float32), dtype=float, device=dev)
