@@ -1,8 +1,10 @@
 """`shapeverse ...` / `python -m shapeverse_warp ...`: the command-line interface.
 
 Each subcommand lives in the module that owns it and exposes ``register(subparsers)``, which adds its
-parser and sets ``func`` (called with the parsed arguments, returns an exit code). Errors of type
-:class:`~shapeverse_warp.errors.ShapeverseError` print one line and exit 2; a traceback only with ``--debug``.
+parser and sets ``func`` (called with the parsed arguments, returns an exit code). Errors that reach the
+user (:class:`~shapeverse_warp.errors.ShapeverseError`, OSError naming its path, RecursionError, MemoryError,
+OverflowError: :func:`shapeverse_warp.entry.error_line`) print one line and exit 2; a traceback only with
+``--debug``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import os
 import re
 import sys
 
-from shapeverse_warp.errors import ShapeverseError, one_line_warnings
+from shapeverse_warp.errors import one_line_warnings
 
 # Modules that provide subcommands, in help order. A module that is absent is skipped, so the CLI works
 # while parts of the package are being built.
@@ -96,8 +98,41 @@ def join_negative_values(argv: list[str], options: set[str]) -> list[str]:
     return out
 
 
+# A Warp device name: cpu, cuda or cuda:N.
+_DEVICE = re.compile(r"cpu|cuda(:\d+)?")
+
+
+def check_device(device: str, option: str = "--device") -> str:
+    """``device`` if Warp has it; else ShapeverseError naming the option and the devices Warp sees (Warp's
+    own ``ValueError: Invalid device identifier`` would reach the user as a traceback)."""
+    from shapeverse_warp.errors import ConfigError
+
+    if not isinstance(device, str) or not _DEVICE.fullmatch(device):
+        raise ConfigError(f"{option}: {device!r} is not a Warp device (cpu, cuda or cuda:N)")
+    if device == "cpu":
+        return device
+    import warp as wp
+
+    wp.init()
+    count = wp.get_cuda_device_count()
+    index = int(device.partition(":")[2] or 0)
+    if index >= count:
+        seen = ", ".join(str(d) for d in wp.get_devices())
+        raise ConfigError(f"{option}: {device!r} but Warp sees {count} CUDA device{'s' if count != 1 else ''} "
+                          f"(devices: {seen})")
+    return device
+
+
+def _debug(args) -> bool:
+    return bool(getattr(args, "debug", False) or os.environ.get("SHAPEVERSE_DEBUG"))
+
+
 def main(argv: list[str] | None = None) -> int:
-    from shapeverse_warp.entry import quiet_warp
+    """Run one subcommand. An exception that reaches the user (``entry.error_line``: ShapeverseError,
+    OSError naming its path, RecursionError, MemoryError, OverflowError) prints one ``error: ...`` line and
+    returns 2; ``--debug`` (or ``SHAPEVERSE_DEBUG=1``) shows the traceback instead. Other exceptions are
+    bugs and keep their traceback."""
+    from shapeverse_warp.entry import error_line, quiet_warp
 
     quiet_warp()
     one_line_warnings()
@@ -108,16 +143,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        if getattr(args, "device", None) is not None:
+            check_device(args.device)
         return int(args.func(args) or 0)
-    except ShapeverseError as exc:
-        if args.debug or os.environ.get("SHAPEVERSE_DEBUG"):
+    except Exception as exc:
+        line = error_line(exc)
+        if line is None or _debug(args):
             raise
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        if args.debug:
-            raise
-        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"error: {line}", file=sys.stderr)
         return 2
 
 

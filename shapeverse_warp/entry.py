@@ -9,8 +9,11 @@ SIGINT/SIGTERM handled (:mod:`shapeverse_warp.signals`). ``HYDRA_FULL_ERROR=1`` 
 """
 
 import difflib
+import errno
+import io
 import logging
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -28,13 +31,17 @@ def _first_line(exc: BaseException) -> str:
     return lines[0] if lines else type(exc).__name__
 
 
+def _one_line(exc: BaseException) -> str:
+    """The whole message on one line (its lines joined with spaces)."""
+    return " ".join(line.strip() for line in str(exc).splitlines() if line.strip()) or type(exc).__name__
+
+
 def guarded(func, *args, **kwargs):
-    """Call ``func``; a :class:`ShapeverseError`, an OSError or an omegaconf error prints ``error: ...``
+    """Call ``func``; an exception that reaches the user (:func:`error_line`: a :class:`ShapeverseError`, an
+    OSError, an omegaconf error, RecursionError, MemoryError, OverflowError) prints one ``error: ...`` line
     and exits with 2 (the traceback only with ``HYDRA_FULL_ERROR=1``). A run stopped by a signal
     (:class:`~shapeverse_warp.signals.TrainingStopped`, :class:`~shapeverse_warp.signals.Interrupted`)
     prints one ``interrupted: ...`` line and exits with 128 + the signal number."""
-    from omegaconf.errors import OmegaConfBaseException
-
     try:
         return func(*args, **kwargs)
     except TrainingStopped as exc:
@@ -45,12 +52,86 @@ def guarded(func, *args, **kwargs):
         print(f"interrupted: {'SIGINT' if signum == 2 else 'SIGTERM'} outside the training loop; "
               "nothing was saved by this step", file=sys.stderr)
         sys.exit(exit_status(signum))
-    except (ShapeverseError, OSError, OmegaConfBaseException) as exc:
-        if _full_errors():
+    except Exception as exc:
+        line = error_line(exc)
+        if line is None or _full_errors():
             raise
-        message = exc if not isinstance(exc, OmegaConfBaseException) else _omegaconf_line(exc)
-        print(f"error: {message}", file=sys.stderr)
+        print(f"error: {line}", file=sys.stderr)
         sys.exit(2)
+
+
+# ------------------------------------------------------------------------ exceptions -> one error line
+def error_line(exc: BaseException) -> str | None:
+    """The one line (without ``error: ``) for an exception that reaches the user, class by class; None for
+    any other exception (a bug: the caller lets its traceback show).
+
+    * :class:`ShapeverseError`: its message (it names the file, field and value).
+    * omegaconf errors: ``full.key: first line``.
+    * OSError: ``PATH: reason`` (:func:`oserror_line`; the path from the traceback when the error has none,
+      e.g. ``No space left on device`` raised by ``write``).
+    * RecursionError (input nested beyond Python's recursion limit), MemoryError, OverflowError (a number
+      too large to compute with): what happened, in one line.
+    """
+    from omegaconf.errors import OmegaConfBaseException
+
+    if isinstance(exc, ShapeverseError):
+        return _one_line(exc)
+    if isinstance(exc, OmegaConfBaseException):
+        return _omegaconf_line(exc)
+    if isinstance(exc, OSError):
+        return oserror_line(exc)
+    if isinstance(exc, RecursionError):
+        where = _path_from_traceback(exc.__traceback__)
+        return (f"{where + ': ' if where else ''}input nested too deeply to process (RecursionError: "
+                f"{_first_line(exc)})")
+    if isinstance(exc, MemoryError):
+        text = str(exc).strip()
+        return f"out of memory ({type(exc).__name__}{': ' + _first_line(exc) if text else ''})"
+    if isinstance(exc, OverflowError):
+        return f"a number is too large to compute with (OverflowError: {_first_line(exc)})"
+    return None
+
+
+# ``.<stem>.XXXXXXXX.tmp<suffix>``: the temporary name io.atomic.atomic_output writes before renaming.
+_ATOMIC_TEMPORARY = re.compile(r"\.(?P<stem>.+)\.[a-z0-9_]{8}\.tmp(?P<suffix>.*)")
+
+
+def _display_path(name) -> str:
+    text = os.fsdecode(name) if isinstance(name, (str, bytes, os.PathLike)) else str(name)
+    path = Path(text)
+    match = _ATOMIC_TEMPORARY.fullmatch(path.name)
+    if match:  # name the output the user asked for, not its temporary
+        return str(path.with_name(match["stem"] + match["suffix"]))
+    return text
+
+
+def _path_from_traceback(tb) -> str | None:
+    """The file being read or written where the exception was raised: the innermost frame that holds an
+    open file object (or is a pathlib method on a path); None if no frame does."""
+    frames = []
+    while tb is not None:
+        frames.append(tb.tb_frame)
+        tb = tb.tb_next
+    for frame in reversed(frames):
+        for value in list(frame.f_locals.values()):
+            if isinstance(value, io.IOBase) and isinstance(getattr(value, "name", None), (str, bytes)):
+                return _display_path(value.name)
+        if frame.f_code.co_filename.endswith("pathlib.py") and isinstance(frame.f_locals.get("self"), Path):
+            return _display_path(frame.f_locals["self"])
+    return None
+
+
+def oserror_line(exc: OSError) -> str:
+    """``PATH: reason`` for an OSError (``SRC -> DST: reason`` for a rename); the path is the error's own
+    ``filename``, else the file open in the frame that raised it, so a full disk reads
+    ``out/walk.json: No space left on device`` and not ``: No space left on device``."""
+    reason = exc.strerror or _first_line(exc)
+    path = _display_path(exc.filename) if exc.filename is not None else _path_from_traceback(exc.__traceback__)
+    if path is None:
+        return reason
+    if exc.filename2 is not None:
+        path = f"{path} -> {_display_path(exc.filename2)}"
+    return f"{path}: {reason}"
 
 
 def _omegaconf_line(exc) -> str:
@@ -98,6 +179,8 @@ def hydra_error_line(exc: BaseException, overrides: list[str]) -> str:
             return f"{given or group}: no {group} {option!r}; {group} options are {', '.join(options)}"
         return f"{missing}: {_first_line(exc)}"
     if isinstance(exc, OverrideParseException):
+        if not str(exc.override).isascii():
+            return non_ascii_override_line(str(exc.override))
         return f"{exc.override}: cannot parse the override ({_first_line(exc)})"
     cause = exc.__cause__ or exc.__context__
     key = getattr(cause, "full_key", None)
@@ -108,6 +191,16 @@ def hydra_error_line(exc: BaseException, overrides: list[str]) -> str:
     return _first_line(exc)
 
 
+def non_ascii_override_line(override: str) -> str:
+    """Hydra 1.3's override grammar takes only ASCII in an unquoted value (``hydra.run.dir=outputs/läuf`` is
+    a parse error); a quoted value may hold any character. The line says how to quote it."""
+    key, _, value = override.partition("=")
+    quoted = f"'{value}'" if "'" not in value else f'"{value}"'
+    shell = f"\"{key}={quoted}\"" if "'" not in value else f"'{key}={quoted}'"
+    return (f"{override}: hydra cannot parse non-ASCII characters in an unquoted value; quote the value: "
+            f"{key}={quoted} (in a shell: {shell})")
+
+
 def check_fresh_run_dir(cfg, run_dir: Path | None = None) -> None:
     """A training run directory that already holds a run (``checkpoints/`` or ``metrics.csv``) is refused
     unless ``train.resume`` continues it or ``train.overwrite`` replaces it. ``run_dir``: default
@@ -115,6 +208,7 @@ def check_fresh_run_dir(cfg, run_dir: Path | None = None) -> None:
 
     Raises:
         ConfigError: naming the directory and both ways out.
+        RunLockedError: another live run holds the directory's lock.
     """
     from omegaconf import OmegaConf
 
@@ -123,6 +217,10 @@ def check_fresh_run_dir(cfg, run_dir: Path | None = None) -> None:
             run_dir = Path(OmegaConf.select(cfg, "hydra.run.dir"))
         except Exception:  # an interpolation only hydra's job can resolve (${hydra:...}): hydra decides
             return
+    from shapeverse_warp.outputs import check_unlocked
+
+    # A live run there: refused before hydra writes its config or an overwrite removes anything.
+    check_unlocked(run_dir)
     resume = cfg.train.get("resume")
     if resume in (True, "true", "True"):
         pointer = Path(run_dir) / "checkpoints" / "latest"
@@ -188,10 +286,11 @@ def precheck(argv: list[str], config_dir: Path, purpose: str) -> None:
         validate_config(cfg, purpose)
         if purpose == "train":
             check_fresh_run_dir(cfg)
-    except ShapeverseError as exc:
-        if _full_errors():
+    except Exception as exc:
+        line = error_line(exc)
+        if line is None or _full_errors():
             raise
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {line}", file=sys.stderr)
         sys.exit(2)
     finally:
         from hydra.core.global_hydra import GlobalHydra
@@ -220,30 +319,55 @@ def check_run_dir(argv: list[str]) -> None:
     """Check an explicit ``hydra.run.dir=PATH`` override before hydra starts.
 
     Hydra creates the run directory before the job runs and reports a failure there with a traceback; a
-    folder under a regular file (or otherwise unwritable) prints one ``error: hydra.run.dir: ...`` line and
-    exits with 2 instead. Paths with interpolations (``${...}``) are left to hydra.
+    folder under a regular file, a symbolic link loop or a dangling link on the way, or an unwritable
+    folder prints one ``error: hydra.run.dir: ...`` line and exits with 2 instead. A quoted value
+    (``hydra.run.dir='outputs/läuf'``) is checked without its quotes. Paths with interpolations (``${...}``)
+    are left to hydra.
     """
     value = None
     for arg in argv:
         key, sep, text = arg.lstrip("+~").partition("=")
         if sep and key == "hydra.run.dir":
             value = text
+    if value and len(value) >= 2 and value[0] == value[-1] and value[0] in "'\"":
+        value = value[1:-1]
     if not value or "${" in value:
         return
     path = Path(value).expanduser()
-    existing = path
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        reason = f"{existing} is not a directory"
-    elif not os.access(existing, os.W_OK | os.X_OK):
-        reason = f"{existing} is not writable"
-    else:
+    reason = _run_dir_problem(path)
+    if reason is None:
         return
     if os.environ.get("HYDRA_FULL_ERROR") == "1":
         raise NotADirectoryError(f"hydra.run.dir: {path}: {reason}")
     print(f"error: hydra.run.dir: {path}: {reason}", file=sys.stderr)
     sys.exit(2)
+
+
+def _run_dir_problem(path: Path) -> str | None:
+    """Why hydra could not create (or use) the folder ``path``, or None."""
+    # Each prefix of the path, shortest first: the first that cannot be followed is the one at fault.
+    existing = None
+    for prefix in [*reversed(path.parents), path]:
+        try:
+            os.stat(prefix)
+        except FileNotFoundError:
+            if os.path.islink(prefix):
+                return f"{prefix} is a symbolic link to {os.readlink(prefix)}, which does not exist"
+            break
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                return f"{prefix} is a symbolic link loop ({exc.strerror})"
+            if exc.errno == errno.ENOTDIR:
+                return f"{existing} is not a directory"
+            return f"{prefix}: {exc.strerror or exc}"
+        existing = prefix
+    if existing is None:
+        return None
+    if not existing.is_dir():
+        return f"{existing} is not a directory"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"{existing} is not writable"
+    return None
 
 
 def quiet_warp() -> None:

@@ -58,3 +58,9 @@ def one_line_warnings() -> None:
             default(message, category, filename, lineno, file, line)
 
     warnings.showwarning = show
+
+
+class TrainingError(ShapeverseError, RuntimeError):
+    """A training run that went numerically bad (a non-finite loss, parameter, reward or observation): the
+    run stops naming the iteration and the first non-finite quantity; the bad weights are not saved, so the
+    checkpoint ``latest`` names stays the last good one."""

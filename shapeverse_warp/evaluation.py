@@ -10,8 +10,10 @@ preview and report show the rollouts from clip time 0; ``evaluation.json`` has t
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ from shapeverse_warp.errors import CheckpointError
 from shapeverse_warp.io.atomic import atomic_write_text
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.maths import quat_rotate
+from shapeverse_warp.outputs import RunLock, check_outputs, inside
 
 log = logging.getLogger("shapeverse_warp")
 
@@ -230,37 +233,127 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
     return {"theta_sweep": str(paths[0]), "theta_sweep_plot": str(paths[1])}
 
 
+DEFAULT_USD_NAME = "rollout.usdc"
+"""The stage's name when ``export.usd_path`` is not set."""
+
+
+def _earlier_files(out_dir: Path) -> set[str]:
+    """The files an earlier evaluation into ``out_dir`` recorded as written by it (``files`` of its
+    evaluation.json, relative to ``out_dir``)."""
+    try:
+        files = json.loads((out_dir / SUMMARY_FILE).read_text()).get("files", [])
+    except (OSError, ValueError, AttributeError):
+        return set()
+    return {str(f) for f in files if isinstance(f, str)} if isinstance(files, list) else set()
+
+
+def _own_file(out_dir: Path, name) -> Path | None:
+    """``out_dir / name`` when it is a regular file (no symbolic link) inside ``out_dir``, with links and
+    ``..`` resolved (an absolute ``name`` or one that leaves the directory gives None)."""
+    path = out_dir / str(name)
+    if not inside(out_dir, path) or path.is_symlink() or not path.is_file():
+        return None
+    return path
+
+
 def _remove_stale_outputs(out_dir: Path, cfg: DictConfig) -> list[Path]:
     """Deletes what an earlier evaluation into ``out_dir`` wrote and this one will not rewrite (USD, preview,
-    report, θ study switched off), so the directory describes one evaluation only. Returns what it deleted."""
+    report, θ study switched off), so the directory describes one evaluation only. Returns what it deleted.
+
+    Only files inside ``out_dir`` (symbolic links and ``..`` resolved; links themselves are never removed)
+    with the names an evaluation writes: ``rollout.usdc``, ``preview.png``, the report's files, the θ study's.
+    A stage named by ``export.usd_path`` is removed only when it lies inside ``out_dir`` and the earlier
+    evaluation recorded it as its own (``files`` in its evaluation.json): a file the user named, or one
+    outside the directory, is never deleted."""
     from shapeverse_warp.analysis.report import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
 
-    stale = []
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        return []
+    earlier = _earlier_files(out_dir)
+    names = []
     if not cfg.export.usd:
-        stale.append(out_dir / cfg.export.usd_path)
+        names.append(DEFAULT_USD_NAME)
+        usd_path = str(cfg.export.usd_path)
+        if usd_path != DEFAULT_USD_NAME and usd_path in earlier:
+            names.append(usd_path)
+        # a stage an earlier evaluation wrote under another export.usd_path
+        names += sorted(f for f in earlier if Path(f).suffix in (".usda", ".usdc", ".usd"))
     if not cfg.export.preview:
-        stale.append(out_dir / "preview.png")
+        names.append("preview.png")
     if not cfg.export.report:
-        stale += [out_dir / name for name in (REPORT_FILE, "metrics.json", GAIT_FIGURE, BMI_FIGURE)]
+        names += [REPORT_FILE, "metrics.json", GAIT_FIGURE, BMI_FIGURE]
     if not list(cfg.export.theta_sweep):
-        stale += [out_dir / "theta_sweep.json", out_dir / "theta_sweep.png"]
-    stale += sorted(out_dir.glob("gait_cycle_theta_*.png"))  # named by the sweep's ends: rewritten if any
-    removed = [path for path in stale if path.is_file()]
-    for path in removed:
+        names += ["theta_sweep.json", "theta_sweep.png"]
+    names += sorted(p.name for p in out_dir.glob("gait_cycle_theta_*.png"))  # named by the sweep's ends
+    removed, seen = [], set()
+    for name in names:
+        path = _own_file(out_dir, name)
+        if path is None or path in seen:
+            continue
+        seen.add(path)
         path.unlink()
+        removed.append(path)
         log.info("removed %s from an earlier evaluation (not written by this one)", path)
     return removed
+
+
+def _evaluation_inputs(cfg: DictConfig, checkpoint) -> dict:
+    """The files an evaluation reads: none of its outputs may be one of them."""
+    inputs = {"checkpoint": checkpoint}
+    motion = cfg.get("motion") or {}
+    for key in ("clip", "joint_map"):
+        value = motion.get(key) if hasattr(motion, "get") else None
+        if isinstance(value, str):
+            inputs[f"motion.{key}"] = value
+    return inputs
+
+
+def _check_evaluation_outputs(cfg: DictConfig, checkpoint, out_dir: Path) -> None:
+    """Refuse an evaluation whose outputs (``export.usd_path`` and the fixed names in ``out_dir``) would write
+    over one of its inputs (the checkpoint, the motion file)."""
+    from shapeverse_warp.analysis.report import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
+
+    outputs = {"export.usd_path": out_dir / str(cfg.export.usd_path)} if cfg.export.usd else {}
+    names = [SUMMARY_FILE]
+    if cfg.export.preview:
+        names.append("preview.png")
+    if cfg.export.report:
+        names += [REPORT_FILE, "metrics.json", GAIT_FIGURE, BMI_FIGURE]
+    if list(cfg.export.theta_sweep):
+        names += ["theta_sweep.json", "theta_sweep.png"]
+    outputs.update({f"hydra.run.dir ({name})": out_dir / name for name in names})
+    check_outputs(outputs, inputs=_evaluation_inputs(cfg, checkpoint))
+
+
+def _run_locks(out_dir: Path) -> list:
+    """The locks an evaluation holds: the run directory ``out_dir`` lies in (``RUN/evaluation``), then
+    ``out_dir`` itself."""
+    locks = []
+    if (out_dir.parent / "checkpoints").is_dir():
+        locks.append(RunLock(out_dir.parent))
+    locks.append(RunLock(out_dir))
+    return locks
 
 
 def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview, report and
     ``evaluation.json`` into ``out_dir``. Returns the checkpoint, bodies, per-body table and outputs."""
+    out_dir = Path(out_dir)
+    with contextlib.ExitStack() as locks:
+        for lock in _run_locks(out_dir):
+            locks.enter_context(lock)
+        return _evaluate(cfg, checkpoint, out_dir)
+
+
+def _evaluate(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
+    """:func:`run_evaluation` with the run directory locked."""
     from shapeverse_warp.env.factory import build_env
     from shapeverse_warp.rl.runner import load_policy, resolve_checkpoint
 
-    out_dir = Path(out_dir)
     device = resolve_device(cfg.train.device)
     checkpoint = resolve_checkpoint(checkpoint)
+    _check_evaluation_outputs(cfg, checkpoint, out_dir)
     policy, _, meta = load_policy(checkpoint, device="cuda:0" if device.startswith("cuda") else "cpu")
     specs = _unique_specs(list(OmegaConf.to_container(cfg.body.bodies, resolve=True))
                           + random_specs(int(cfg.export.random_bodies), float(cfg.body.random_beta_max),
@@ -309,8 +402,13 @@ def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
     sweep = [float(t) for t in cfg.export.theta_sweep]
     if sweep:
         outputs.update(_theta_study(env, evaluate_at, sweep, out_dir, cfg, outputs.get("report")))
+    # What this evaluation wrote inside out_dir (relative names): the next evaluation into out_dir may
+    # remove these, and nothing else it was not told to write.
+    files = sorted({os.path.relpath(path, out_dir) for path in outputs.values() if inside(out_dir, path)}
+                   | {SUMMARY_FILE})
     summary = {"checkpoint": str(checkpoint), "seconds": float(frames * env.frame_dt), "device": device,
-               "start_phases": [float(p) for p in phases], "walks_at": WALKS_AT, "bodies": table}
+               "start_phases": [float(p) for p in phases], "walks_at": WALKS_AT, "bodies": table,
+               "files": files}
     outputs["summary"] = str(atomic_write_text(out_dir / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n"))
     log.info("evaluation of %s over %d start phases: %s", checkpoint, len(phases),
              ", ".join(f"{name} success {row['success_rate']:.2f}" for name, row in table.items()))

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -54,11 +55,26 @@ def init_source(cfg: DictConfig, device: str) -> str | None:
 
 def run_training(cfg: DictConfig, run_dir: Path) -> Path | None:
     """Train as configured, in ``run_dir``; returns the final checkpoint path (None on ranks other than 0
-    of a distributed run)."""
-    from shapeverse_warp.rl.runner import OnPolicyRunner
+    of a distributed run).
+
+    ``run_dir`` is locked (:class:`~shapeverse_warp.outputs.RunLock`, ``run_dir/.lock``) for the whole run,
+    the closing evaluation included, by rank 0: a second run into the same directory fails at once, naming
+    the directory and the pid of this one. The lock is released however the run ends (an error, SIGINT or
+    SIGTERM included)."""
+    from shapeverse_warp.outputs import RunLock
 
     if cfg.train.max_iterations < 1:
         raise ConfigError(f"train.max_iterations: must be >= 1, got {cfg.train.max_iterations}")
+    if os.environ.get("RANK", "0") != "0":  # the other ranks of a distributed run share rank 0's directory
+        return _train(cfg, Path(run_dir))
+    with RunLock(run_dir):
+        return _train(cfg, Path(run_dir))
+
+
+def _train(cfg: DictConfig, run_dir: Path) -> Path | None:
+    """:func:`run_training` with ``run_dir`` locked."""
+    from shapeverse_warp.rl.runner import OnPolicyRunner
+
     device = resolve_device(cfg.train.device)
     distributed = None
     rank = 0

@@ -50,6 +50,9 @@ def format_table(summary: dict) -> str:
 
 
 def _run(args) -> int:
+    from shapeverse_warp.outputs import check_outputs
+
+    check_outputs({"--json": args.json})  # the body flags name no files: nothing else to protect
     batch = bodies_from_args(args)
     summary = body_summary(batch)
     print(format_table(summary))

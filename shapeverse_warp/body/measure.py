@@ -24,13 +24,25 @@ def _height_mass(space: ShapeSpace, betas: np.ndarray, gender_index: int) -> np.
     return np.stack([batch.height(), batch.total_mass], axis=-1)
 
 
-def _positive(name: str, value) -> float:
+MAX_HEIGHT_M = 10.0
+"""Largest height accepted as input [m]; beyond it (1e308 used to overflow to a traceback) the value is
+refused before any arithmetic. Reachable statures are far smaller (about 1.4-2.2 m)."""
+MAX_MASS_KG = 1.0e4
+"""Largest mass accepted as input [kg]."""
+MAX_BMI = 1.0e3
+"""Largest BMI accepted as input [kg/m²]."""
+
+
+def _positive(name: str, value, limit: float, unit: str) -> float:
     try:
         x = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise BodyError(f"{name}: {value!r} is not a number") from None
     if not np.isfinite(x) or x <= 0.0:
         raise BodyError(f"{name}: {value!r} must be a positive finite number")
+    if x > limit:
+        raise BodyError(f"{name}: {x:g}{unit} is out of range (at most {limit:g}{unit} accepted; the shape space "
+                        "reaches human sizes only)")
     return x
 
 
@@ -53,10 +65,11 @@ def betas_from_measurements(height_m, mass_kg=None, bmi=None, gender="neutral",
             gives the reachable stature, and the reachable BMI at that stature).
     """
     space = space or default_shape_space()
-    height = _positive("height", height_m)
+    height = _positive("height", height_m, MAX_HEIGHT_M, " m")
     if (mass_kg is None) == (bmi is None):
         raise BodyError("mass/bmi: give exactly one of mass and bmi with height")
-    mass = _positive("mass", mass_kg) if mass_kg is not None else _positive("bmi", bmi) * height**2
+    mass = (_positive("mass", mass_kg, MAX_MASS_KG, " kg") if mass_kg is not None
+            else _positive("bmi", bmi, MAX_BMI, "") * height**2)
     if gender not in GENDERS:
         raise BodyError(f"gender: {gender!r} is not one of {', '.join(GENDERS)}")
     g = GENDERS.index(gender)

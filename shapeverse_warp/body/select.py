@@ -35,7 +35,15 @@ def add_body_arguments(parser) -> None:
 def parse_betas(text) -> list[float]:
     """β from "b0,b1,..." or a sequence; BodyError naming the value if malformed."""
     if isinstance(text, str):
-        parts = [p.strip() for p in text.split(",") if p.strip()]
+        parts = [p.strip() for p in text.split(",")]
+        empty = [i for i, p in enumerate(parts) if not p]
+        if empty and len(parts) > 1:
+            # "0.5,1.0,,," used to become [0.5, 1.0] without a word.
+            fields = ", ".join(f"betas[{i}]" for i in empty)
+            raise BodyError(f"{fields}: empty field{'s' if len(empty) > 1 else ''} in {text!r}; give one number "
+                            "per field, e.g. 0.5,1.0")
+        if empty:
+            raise BodyError(f"betas: {text!r} is empty; give comma-separated numbers, e.g. 0.5,1.0")
         try:
             return [float(p) for p in parts]
         except ValueError:

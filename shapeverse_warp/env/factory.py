@@ -82,6 +82,96 @@ def _quiet_extrapolation(func, *args):
     return result
 
 
+# --------------------------------------------------------------------------------- memory estimate
+MEMORY_FRACTION = 0.9
+"""Largest share of the device's memory the envs may take (:func:`check_env_memory`); the rest is left to
+the learner's rollout storage, the networks and the process."""
+WORLD_BASE_BYTES = 200_000
+"""Bytes per world besides the constraint rows and contacts: the Newton model and state of one 22-body
+character, MuJoCo-Warp's per-body and per-DOF data, the mass matrix and its factor, the env's buffers."""
+CONSTRAINT_ROW_FLOATS = 30
+"""float32 values per MuJoCo-Warp constraint row besides its Jacobian row of ``nv`` values."""
+CONTACT_FLOATS = 50
+"""float32 values per MuJoCo-Warp contact slot (frame, position, distance, friction, solref, solimp, ...)."""
+ENV_FIXED_BYTES = 300_000_000
+"""Bytes not proportional to the world count (kernel modules, the clip tables, the population statistics):
+the first env built in a CPU process measured 313 MB resident."""
+
+
+def dof_count(revolute_as_spherical: bool = False) -> int:
+    """Velocity coordinates ``nv`` of one character: 6 for the free root, 3 per ball joint, 1 per hinge."""
+    from shapeverse_warp.body import skeleton
+
+    per_type = {skeleton.JOINT_FREE: 6, skeleton.JOINT_SPHERICAL: 3, skeleton.JOINT_REVOLUTE: 1}
+    return int(sum(per_type[int(t)] for t in skeleton.joint_types(revolute_as_spherical)))
+
+
+def estimate_env_bytes(num_envs: int, sim_cfg: SimConfig | None = None) -> int:
+    """Memory an :class:`ImitationEnv` of ``num_envs`` worlds takes [bytes], before it is built.
+
+    ``ENV_FIXED_BYTES + num_envs · (WORLD_BASE_BYTES + 4 · (njmax · (nv + CONSTRAINT_ROW_FLOATS) +
+    nconmax · CONTACT_FLOATS))``, with ``nconmax``/``njmax`` per world as the solver sizes them
+    (``sim.nconmax``/``sim.njmax`` or :data:`shapeverse_warp.sim.world.CAPACITY`). Calibrated on the CPU
+    against the resident memory of built envs (260 minus 4 worlds of the base body on the walk, nv = 57):
+    254 kB per world with the ``limbs`` pairs (64 contacts, 128 rows; the formula gives 257 kB) and 502 kB
+    with ``all`` (192, 768; the formula 506 kB).
+    """
+    from shapeverse_warp.sim.world import CAPACITY
+
+    sim_cfg = sim_cfg or SimConfig()
+    default_contacts, default_rows = CAPACITY[sim_cfg.self_collision_pairs if sim_cfg.self_collision else "limbs"]
+    contacts = int(sim_cfg.nconmax or default_contacts)
+    rows = int(sim_cfg.njmax or default_rows * contacts // default_contacts)
+    nv = dof_count(bool(sim_cfg.revolute_as_spherical))
+    per_world = WORLD_BASE_BYTES + 4 * (rows * (nv + CONSTRAINT_ROW_FLOATS) + contacts * CONTACT_FLOATS)
+    return ENV_FIXED_BYTES + int(num_envs) * per_world
+
+
+def device_memory_bytes(device=None) -> tuple[int, str]:
+    """Total memory of the Warp device the env is built on [bytes] and the device's name: the GPU's
+    (``wp.get_device(device).total_memory``) or, on the CPU, the machine's physical memory (psutil when
+    installed, else ``os.sysconf``)."""
+    import os
+
+    import warp as wp
+
+    dev = wp.get_device(device)
+    if dev.is_cuda:
+        return int(dev.total_memory), str(dev.alias)
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().total), "cpu"
+    except ImportError:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")), "cpu"
+
+
+def check_env_memory(num_envs: int, sim_cfg: SimConfig | None = None, device=None,
+                     limit_bytes: int | None = None) -> int:
+    """Refuse, before anything is allocated, an env whose estimated memory (:func:`estimate_env_bytes`)
+    exceeds ``limit_bytes`` (default: :data:`MEMORY_FRACTION` of the device's memory); returns the estimate.
+
+    Raises:
+        ConfigError: naming ``env.num_envs`` (``train.num_envs``), the estimate and the limit.
+    """
+    from shapeverse_warp.errors import ConfigError
+
+    estimate = estimate_env_bytes(num_envs, sim_cfg)
+    if limit_bytes is None:
+        total, name = device_memory_bytes(device)
+        limit_bytes = int(MEMORY_FRACTION * total)
+        what = f"{MEMORY_FRACTION:.0%} of the {total / 2**30:.3g} GiB of {name}"
+    else:
+        what = "the limit given"
+    if estimate > limit_bytes:
+        per_world = (estimate - ENV_FIXED_BYTES) / max(int(num_envs), 1)
+        raise ConfigError(
+            f"env.num_envs (train.num_envs): {int(num_envs)} envs need about {estimate / 2**30:.3g} GiB "
+            f"({per_world / 1e3:.0f} kB per env), above {limit_bytes / 2**30:.3g} GiB ({what}); use at most "
+            f"{max(int((limit_bytes - ENV_FIXED_BYTES) // per_world), 0)} envs")
+    return estimate
+
+
 def make_env(body_specs, motion, env_cfg: EnvConfig, reward_cfg: RewardConfig | None = None,
              sim_cfg: SimConfig | None = None, control_cfg: ControlConfig | None = None, device=None,
              base=None, geometry: dict | None = None) -> ImitationEnv:
@@ -93,18 +183,29 @@ def make_env(body_specs, motion, env_cfg: EnvConfig, reward_cfg: RewardConfig | 
         geometry: the ``body`` group's capsule-geometry settings (``GEOMETRY_KEYS``; default: its defaults),
             applied to every body and to the base body.
     """
+    sim_cfg = sim_cfg or SimConfig()
+    check_env_memory(env_cfg.num_envs, sim_cfg, device)  # before anything is sized by num_envs
+    clip = load_motion(motion)
+    clip.check_trainable(_motion_source(motion, clip), frame_time=1.0 / float(sim_cfg.fps))
     bodies = _quiet_extrapolation(tile_bodies, body_specs, env_cfg.num_envs, geometry)
     base = base_body(geometry) if base is None else simulated_bodies(base, geometry)
-    clip = load_motion(motion)
     mean, std = population_shape_statistics()
     return ImitationEnv(
-        bodies, clip, env_cfg, reward_cfg or RewardConfig(), sim_cfg or SimConfig(), control_cfg or ControlConfig(),
+        bodies, clip, env_cfg, reward_cfg or RewardConfig(), sim_cfg, control_cfg or ControlConfig(),
         base_betas=base.betas[0], base_subtree_mass=base.subtree_mass[0], shape_mean=mean, shape_std=std,
         device=device, base_body=base,
     )
 
 
-__all__ = ["GEOMETRY_KEYS", "build_env", "make_env", "population_shape_statistics", "simulated_bodies", "tile_bodies",
+def _motion_source(motion, clip) -> str:
+    """The clip's name for messages: the file (or embedded clip) the ``motion`` argument names."""
+    if hasattr(motion, "keys") and hasattr(motion, "get"):
+        motion = motion.get("clip", clip.name)
+    return str(motion)
+
+
+__all__ = ["GEOMETRY_KEYS", "build_env", "check_env_memory", "estimate_env_bytes", "make_env",
+           "population_shape_statistics", "simulated_bodies", "tile_bodies",
            "base_body", "PRESETS"]
 
 

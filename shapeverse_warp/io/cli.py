@@ -92,7 +92,9 @@ def summary_text(brief: dict) -> str:
 def _summary(args) -> int:
     from shapeverse_warp.io.atomic import atomic_output
     from shapeverse_warp.io.usd import read_stage_summary
+    from shapeverse_warp.outputs import check_outputs
 
+    check_outputs({"--json": args.json}, inputs={"stage": args.path})
     summary = read_stage_summary(args.path)
     fps = summary["time_codes_per_second"]
     brief = {
@@ -115,7 +117,9 @@ def _summary(args) -> int:
 
 def _preview(args) -> int:
     from shapeverse_warp.io.preview import write_preview_png
+    from shapeverse_warp.outputs import check_outputs
 
+    check_outputs({"--png": args.png}, inputs={"stage": args.path})
     path = write_preview_png(
         args.path, args.png, frames=args.frames, layout="overlay" if args.overlay else "side_by_side"
     )

@@ -40,6 +40,20 @@ def stadium_polygon(a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
     return np.concatenate((cap_b, cap_a))
 
 
+def check_frames(frames) -> None:
+    """A panel count must be an integer >= 1 (``--frames 0`` or ``-3`` used to draw one panel); a list of
+    frame indices must not be empty.
+
+    Raises:
+        ExportError: naming ``frames`` (``--frames`` on the command line) and the value.
+    """
+    if np.isscalar(frames):
+        if isinstance(frames, (bool, np.bool_)) or not isinstance(frames, (int, np.integer)) or frames < 1:
+            raise ExportError(f"frames (--frames): {frames!r} must be a whole number of panels >= 1")
+    elif len(frames) == 0:
+        raise ExportError("frames: an empty list of frame indices; give at least one")
+
+
 def _pick_frames(frame_count: int, count: int) -> np.ndarray:
     count = max(1, min(int(count), frame_count))
     return np.unique(np.round(np.linspace(0, frame_count - 1, count)).astype(np.int64))
@@ -84,6 +98,7 @@ def write_preview_png(
 
     if layout not in ("side_by_side", "overlay"):
         raise ExportError(f"{path}: layout {layout!r} must be 'side_by_side' or 'overlay'")
+    check_frames(frames)
     if isinstance(source, CapsuleSegments):
         segments = source
     else:

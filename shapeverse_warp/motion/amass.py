@@ -31,7 +31,7 @@ import numpy as np
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.motion import _common, orient
-from shapeverse_warp.motion.clip import MotionClip
+from shapeverse_warp.motion.clip import MIN_FRAMES, MotionClip
 
 POSE_WIDTHS = {72: "SMPL", 156: "SMPL-H", 165: "SMPL-X"}
 SMPL_TO_OURS = rm.quat_from_axis_angle(np.ones(3) / np.sqrt(3.0), 2.0 * np.pi / 3.0)
@@ -48,7 +48,61 @@ SMPL_JOINT_NAMES = (
 )
 
 
+MAX_NPZ_BYTES = 1 << 30
+"""Largest uncompressed size of a motion ``.npz`` [bytes], all arrays together (1 GiB: an hour of SMPL-X at
+120 Hz is 0.3 GiB as float64). A compressed archive can declare far more than its file size (25 MB that
+inflates to 5.8 GB); :func:`check_npz_sizes` refuses it before anything is allocated."""
+
+
+def _npz_member_sizes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[int, str]:
+    """(bytes, description) of one member: the larger of the size its zip entry declares and the size its
+    ``.npy`` header declares (shape x itemsize; only the header is decompressed)."""
+    declared = int(info.file_size)
+    described = f"{declared} bytes declared by the archive"
+    try:
+        with archive.open(info) as member:
+            version = np.lib.format.read_magic(member)
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(member)
+            else:
+                shape, _, dtype = np.lib.format.read_array_header_2_0(member)
+        array_bytes = int(np.prod(shape, dtype=object)) * int(dtype.itemsize)
+    except Exception:  # not an .npy member or a damaged header: np.load reports it, with the file named
+        return declared, described
+    if array_bytes > declared:
+        return array_bytes, f"shape {tuple(int(n) for n in shape)} {dtype}"
+    return declared, f"shape {tuple(int(n) for n in shape)} {dtype}"
+
+
+def check_npz_sizes(path, limit: int | None = None) -> int:
+    """Refuse a ``.npz`` whose arrays would take more than ``limit`` bytes uncompressed (default
+    :data:`MAX_NPZ_BYTES`), from the archive's headers alone (each member's zip ``file_size`` and its
+    ``.npy`` header's shape and dtype), before anything is allocated; returns the total. A file that is not
+    a readable zip archive passes (the loader that follows reports it).
+
+    Raises:
+        MotionFormatError: ``"<file>: <array>: ... GiB uncompressed (shape, dtype) ..."``, naming the
+            largest array.
+    """
+    limit = MAX_NPZ_BYTES if limit is None else int(limit)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = [(info.filename, *_npz_member_sizes(archive, info)) for info in archive.infolist()]
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError):
+        return 0
+    total = sum(size for _, size, _ in members)
+    if total > limit:
+        name, size, described = max(members, key=lambda m: m[1])
+        array = name[:-4] if name.endswith(".npy") else name
+        others = f"; {total / 2**30:.3g} GiB in all" if len(members) > 1 else ""
+        raise _common.fail(path, array, f"{size / 2**30:.3g} GiB uncompressed ({described}){others}, above "
+                                        f"the {limit / 2**30:.3g} GiB limit of a motion .npz "
+                                        "(shapeverse_warp.motion.amass.MAX_NPZ_BYTES)")
+    return total
+
+
 def _load_arrays(path: Path) -> dict:
+    check_npz_sizes(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             return {key: data[key] for key in data.files}
@@ -86,6 +140,9 @@ def load_amass(path, fps: float | None = None, name: str | None = None, unit=Non
     frame_count, width = poses.shape
     if frame_count == 0:
         raise _common.fail(path, "poses", "zero frames")
+    if frame_count < MIN_FRAMES:
+        raise _common.fail(path, "poses", f"{frame_count} frame; a motion clip needs at least {MIN_FRAMES} "
+                                          "(one frame has no duration and no velocities to imitate)")
     if width not in POSE_WIDTHS:
         raise _common.fail(path, "poses", f"width {width} is not SMPL (72), SMPL-H (156) or SMPL-X (165)")
     _common.check_finite(path, "poses", poses)
@@ -144,7 +201,7 @@ def load_amass(path, fps: float | None = None, name: str | None = None, unit=Non
         raise _common.fail(path, "forward", str(exc).split(": ", 1)[1]) from None
     _common.check_clip_arrays(path, rot, root)
     described = orient.describe_axes(how["rotation"])
-    return MotionClip(
+    clip = MotionClip(
         name=name or path.stem,
         fps=rate,
         joint_rot=rot,
@@ -162,6 +219,7 @@ def load_amass(path, fps: float | None = None, name: str | None = None, unit=Non
                   "forward": described["forward"], "forward_found_by": how["forward"],
                   "joint_map": {b: SMPL_JOINT_NAMES[i] for b, i in zip(skeleton.BODY_NAMES, skeleton.SMPL_INDEX)}},
     )
+    return clip.check_trainable(path)
 
 
 def write_amass(clip: MotionClip, path, width: int = 72, gender: str | None = None) -> None:

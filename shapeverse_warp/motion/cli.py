@@ -115,7 +115,15 @@ def _axis_text(value) -> str:
     return value if isinstance(value, str) else "(" + ", ".join(f"{v:g}" for v in value) + ")"
 
 
+def _inputs(args, motion_label: str) -> dict:
+    """The files a motion command reads (an embedded clip name is no file): outputs may not be any of them."""
+    return {motion_label: args.motion, "--joint-map": args.joint_map}
+
+
 def _info(args) -> int:
+    from shapeverse_warp.outputs import check_outputs
+
+    check_outputs({"--json": args.json}, inputs=_inputs(args, "FILE"))
     clip = _load(args, args.motion)
     s = clip_summary(clip)
     print(f"{args.motion}: {s['format']}, {s['frames']} frames at {s['fps']:g} Hz, {s['duration_s']:.3f} s, "
@@ -183,7 +191,9 @@ def retarget_data(clip, bodies, device="cpu", fps=None, cycles=1) -> tuple[dict,
 
 def _retarget(args) -> int:
     from shapeverse_warp.body import select
+    from shapeverse_warp.outputs import check_outputs
 
+    check_outputs({"--json": args.json, "--usd": args.usd}, inputs=_inputs(args, "--motion"))
     fps = None if args.fps is None else _positive(args.fps, "--fps", MAX_OUTPUT_FPS)
     cycles = _positive(args.cycles, "--cycles", MAX_CYCLES, integer=True)
     clip = _load(args, args.motion)

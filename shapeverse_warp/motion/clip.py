@@ -15,6 +15,11 @@ from shapeverse_warp import maths as rm
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, JOINT_REVOLUTE
 from shapeverse_warp.motion import sampling
 
+MIN_FRAMES = 2
+"""Fewest frames of a clip to train on (:meth:`MotionClip.check_trainable`): one frame has no duration."""
+MIN_POLICY_FRAMES = 2
+"""Shortest clip duration to train on, in policy frames (1 / ``sim.fps``)."""
+
 
 @dataclass
 class MotionClip:
@@ -65,10 +70,60 @@ class MotionClip:
             raise ValueError(f"MotionClip.root_pos: expected shape ({frames}, 3), got {self.root_pos.shape}")
         if frames < 1:
             raise ValueError("MotionClip: zero frames")
-        if not self.fps > 0.0:
-            raise ValueError(f"MotionClip.fps: must be positive, got {self.fps}")
+        if not self.fps > 0.0 or not np.isfinite(self.fps):
+            raise ValueError(f"MotionClip.fps: must be positive and finite, got {self.fps}")
         self.joint_rot = rm.quat_normalize(self.joint_rot)
         self.fps = float(self.fps)
+
+    # --- validation ----------------------------------------------------------------------------------
+    def check_trainable(self, source=None, frame_time: float | None = None) -> MotionClip:
+        """Refuse a degenerate clip, one that would train on garbage; return the clip.
+
+        A clip needs at least :data:`MIN_FRAMES` frames, a finite positive ``fps`` and a duration
+        ``(F - 1) / fps`` that is finite and positive; with ``frame_time`` (the policy frame [s],
+        1 / ``sim.fps``) the duration must span at least :data:`MIN_POLICY_FRAMES` policy frames. A
+        looping clip's cycle (its duration, displacement and heading change) must be finite. The
+        constructor accepts one-frame clips (a single pose for kinematics); loaders and the env builder
+        call this.
+
+        Args:
+            source: the file or clip name the message names (default: ``metadata["file"]`` or the name).
+
+        Raises:
+            MotionFormatError: ``"<source>: <field>: <why>"``, one line.
+        """
+        from shapeverse_warp.errors import MotionFormatError
+
+        where = source if source is not None else self.metadata.get("file", self.name)
+
+        def fail(field_name: str, why: str) -> MotionFormatError:
+            return MotionFormatError(f"{where}: {field_name}: {why}")
+
+        frames = self.frame_count
+        if frames < MIN_FRAMES:
+            raise fail("frames", f"{frames} frame{'s' if frames != 1 else ''}; a motion clip needs at least "
+                                 f"{MIN_FRAMES} (one frame has no duration and no velocities to imitate)")
+        fps = float(self.fps)
+        if not np.isfinite(fps) or fps <= 0.0:
+            raise fail("fps", f"frame rate {fps:g} Hz must be positive and finite")
+        duration = self.duration
+        if not np.isfinite(duration) or duration <= 0.0:
+            raise fail("duration", f"{duration:g} s ({frames} frames at {fps:g} Hz) must be positive and finite")
+        if frame_time is not None and duration < MIN_POLICY_FRAMES * float(frame_time):
+            policy = f"{MIN_POLICY_FRAMES} x {float(frame_time):.4g} s at sim.fps {1.0 / float(frame_time):g}"
+            raise fail("duration", f"{duration:.4g} s ({frames} frames at {fps:g} Hz) is shorter than "
+                                   f"{MIN_POLICY_FRAMES} policy frames ({policy})")
+        if self.loop:
+            if self.cycle_yaw is not None and not np.isfinite(self.cycle_yaw):
+                raise fail("cycle_yaw", f"{self.cycle_yaw} rad is not finite (the heading change per cycle "
+                                        "of a looping clip)")
+            displacement = self.cycle_displacement()
+            if not np.all(np.isfinite(displacement)):
+                raise fail("root_pos", f"the cycle displacement {displacement[:2]} of a looping clip is not finite")
+            heading = self.cycle_heading_change()
+            if not np.isfinite(heading):
+                raise fail("joint_rot", f"the heading change per cycle ({heading}) of a looping clip is not finite")
+        return self
 
     # --- sizes ---------------------------------------------------------------------------------------
     @property

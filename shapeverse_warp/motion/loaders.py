@@ -12,6 +12,8 @@ Formats (see docs/MOTION.md):
 from __future__ import annotations
 
 import json
+import sys
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -68,8 +70,16 @@ def _optional_float(data, key):
 
 
 def load_native(path) -> MotionClip:
-    """Read a clip written by :meth:`MotionClip.to_npz`."""
+    """Read a clip written by :meth:`MotionClip.to_npz`.
+
+    The archive's declared array sizes are checked before anything is read
+    (:func:`shapeverse_warp.motion.amass.check_npz_sizes`), and the clip must be trainable
+    (:meth:`MotionClip.check_trainable`: two frames or more, a finite positive frame rate and duration).
+    """
+    from shapeverse_warp.motion.amass import check_npz_sizes
+
     path = Path(path)
+    check_npz_sizes(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             for key in ("joint_rot", "root_pos", "fps", "loop"):
@@ -83,9 +93,12 @@ def load_native(path) -> MotionClip:
             _common.check_finite(path, "root_pos", root_pos)
             joint_rot = _common.check_unit_quats(path, "joint_rot", joint_rot)
             meta = json.loads(str(data["metadata"])) if "metadata" in data else {}
+            fps = float(data["fps"])
+            if not np.isfinite(fps) or fps <= 0.0:
+                raise _common.fail(path, "fps", f"frame rate {fps:g} Hz must be positive and finite")
             clip = MotionClip(
                 name=str(data["name"]) if "name" in data else path.stem,
-                fps=float(data["fps"]),
+                fps=fps,
                 joint_rot=joint_rot,
                 root_pos=root_pos,
                 loop=bool(data["loop"]),
@@ -98,6 +111,7 @@ def load_native(path) -> MotionClip:
                 dropped_joints=[str(x) for x in data["dropped_joints"]] if "dropped_joints" in data else [],
                 metadata=meta,
             )
+            clip.check_trainable(path)
     except (zipfile.BadZipFile, EOFError, OSError) as exc:
         if isinstance(exc, FileNotFoundError):
             raise
@@ -166,6 +180,47 @@ def _load(name_or_path, options: dict) -> MotionClip:
         raise MotionFormatError(f"{path}: no such motion file (embedded clips: {', '.join(EMBEDDED)})")
     if path.is_dir():
         raise MotionFormatError(f"{path}: is a folder, not a motion file")
+    if not path.is_file():
+        # A pipe or FIFO (``<(cat walk.bvh)``, ``/dev/stdin``) can be read once: format detection would
+        # consume its first bytes and the reader would find the rest (or nothing). Read it once into a
+        # regular file and load that, the messages still naming the path given.
+        return _load_stream(path, options)
+    try:
+        return _load_file(path, options)
+    except RecursionError:
+        # Nesting beyond Python's recursion limit (json.loads of "[[[[...": a RecursionError traceback).
+        raise _common.fail(path, "content", "nested too deeply to read (more levels than Python's recursion "
+                                            f"limit of {sys.getrecursionlimit()})") from None
+
+
+MAX_STREAM_BYTES = 1 << 30
+"""Largest motion read from a pipe or FIFO [bytes] (a regular file's size is known; a stream's is not)."""
+
+
+def _load_stream(path: Path, options: dict) -> MotionClip:
+    with tempfile.TemporaryDirectory(prefix="shapeverse_stream_") as folder:
+        copy = Path(folder) / (path.name or "stream")
+        try:
+            with open(path, "rb") as source, open(copy, "wb") as target:
+                size = 0
+                while chunk := source.read(1 << 20):
+                    size += len(chunk)
+                    if size > MAX_STREAM_BYTES:
+                        raise _common.fail(path, "content", f"stream longer than {MAX_STREAM_BYTES >> 20} MiB; "
+                                                            "save it to a file")
+                    target.write(chunk)
+        except OSError as exc:
+            raise _common.fail(path, "content", f"cannot read ({exc.strerror or exc})") from None
+        try:
+            clip = _load(copy, options)
+        except MotionFormatError as exc:
+            raise MotionFormatError(str(exc).replace(str(copy), str(path))) from None
+    if isinstance(clip.metadata, dict) and clip.metadata.get("file") == copy.name:
+        clip.metadata = {**clip.metadata, "file": path.name}
+    return clip
+
+
+def _load_file(path: Path, options: dict) -> MotionClip:
     kind = detect_format(path)
     _refuse_options(path, f"{kind} file", FILE_OPTIONS[kind], options)
     if kind == "native":

@@ -15,6 +15,7 @@ Files in ``log_dir`` (rank 0 only):
 from __future__ import annotations
 
 import csv
+import math
 import pickle
 import random
 import time
@@ -28,7 +29,7 @@ import numpy as np
 import torch
 
 from shapeverse_warp import signals
-from shapeverse_warp.errors import CheckpointError
+from shapeverse_warp.errors import CheckpointError, TrainingError
 from shapeverse_warp.io.atomic import atomic_write
 from shapeverse_warp.rl.distributed import DistributedContext
 from shapeverse_warp.rl.networks import ActorCritic
@@ -540,7 +541,14 @@ class OnPolicyRunner:
     # ----------------------------------------------------------------------------------- training
     def learn(self, num_iterations: int, save_interval: int = 50, save_at_end: bool = True) -> None:
         """Runs ``num_iterations`` more iterations; checkpoints every ``save_interval`` and (unless
-        ``save_at_end`` is False) at the end."""
+        ``save_at_end`` is False) at the end.
+
+        Raises:
+            TrainingError: a rollout's rewards or observations, or an update's losses, parameters or
+                normalizer statistics, are not finite. The message names the iteration and the first
+                non-finite quantity; that iteration is neither logged nor saved, so ``checkpoints/latest``
+                keeps naming the last good checkpoint. (One device sync per rollout and per update.)
+        """
         from tqdm import tqdm
 
         obs = self._initial_obs()
@@ -558,11 +566,13 @@ class OnPolicyRunner:
                 self.actor_critic.train()
                 obs, log = self._collect(obs)
                 collect_time = time.time() - start
+                self._check_rollout(self.iteration + 1)
                 if self.cfg.normalize_observations:
                     self.normalizer.commit(self.distributed)
                 learn_start = time.time()
                 losses = self.ppo.update(self.storage)
                 learn_time = time.time() - learn_start
+                self._check_update(self.iteration + 1, losses)
                 self.iteration += 1
                 self._obs = obs
 
@@ -613,6 +623,93 @@ class OnPolicyRunner:
         if self._metrics is not None:
             self._metrics.append(row)
 
+    # ------------------------------------------------------------------------- finite checks
+    def _all_ranks_ok(self, ok: torch.Tensor) -> bool:
+        """``ok`` (a 0-d bool tensor) on every rank: one host sync (and one all-reduce in a distributed run,
+        so that every rank stops together rather than some waiting in the next collective)."""
+        if self.distributed is not None and self.world_size > 1:
+            bad = (~ok).to(torch.float32).reshape(1)
+            self.distributed.all_reduce_sum(bad)
+            return float(bad) == 0.0
+        return bool(ok)
+
+    def _stop(self, iteration: int, what: str, when: str) -> None:
+        """Raise the TrainingError of a non-finite ``what`` at ``iteration``, naming the checkpoint kept."""
+        kept = "no checkpoint was saved before it"
+        if self.log_dir is not None:
+            pointer = self.log_dir / "checkpoints" / LATEST_NAME
+            try:
+                name = pointer.read_text().strip() if pointer.is_file() else ""
+            except (OSError, UnicodeDecodeError):
+                name = ""
+            if name:
+                kept = f"checkpoints/{LATEST_NAME} still names the last good checkpoint, {name}"
+        elif self.iteration > 0:
+            kept = "no log directory, nothing saved"
+        raise TrainingError(f"iteration {iteration}: {what} is not finite ({when}); training stopped without "
+                            f"saving this iteration's weights ({kept})")
+
+    @staticmethod
+    def _locate(name: str, tensor: torch.Tensor, axes: tuple[str, ...] = ()) -> str | None:
+        """``name[axis i, ...] = value`` of the first non-finite entry of ``tensor``, or None."""
+        bad = torch.nonzero(~torch.isfinite(tensor.detach()))
+        if len(bad) == 0:
+            return None
+        index = [int(i) for i in bad[0]]
+        value = float(tensor.detach()[tuple(index)]) if index else float(tensor.detach())
+        labels = [f"{axes[k]} {i}" if k < len(axes) else str(i) for k, i in enumerate(index)]
+        return f"{name}[{', '.join(labels)}] = {value}" if labels else f"{name} = {value}"
+
+    def _check_rollout(self, iteration: int) -> None:
+        """Rewards and observations of the rollout just collected are finite (one device sync per rollout,
+        before they reach the normalizer and the learner); else TrainingError."""
+        storage = self.storage
+        ok = torch.isfinite(storage.rewards).all() & torch.isfinite(storage.obs).all()
+        # The stored observations are normalized and clipped (an inf becomes ±obs_clip): the raw ones are
+        # checked through the rollout's pending normalizer moments, which every raw observation went into.
+        normalizer = self.normalizer
+        pending = (normalizer._pending_mean, normalizer._pending_m2) if self.cfg.normalize_observations else ()
+        for moment in pending:
+            ok = ok & torch.isfinite(moment).all()
+        if self._all_ranks_ok(ok):
+            return
+        where = (self._locate("env rewards", storage.rewards, ("step", "env"))
+                 or self._locate("observations (normalized)", storage.obs, ("step", "env", "entry"))
+                 or next((f"raw observations{w.removeprefix('mean')} (their rollout mean)" for moment in pending[:1]
+                          if (w := self._locate("mean", moment, ("entry",))) is not None), None)
+                 or next((f"raw observations{w.removeprefix('m2')} (their rollout spread)" for moment in pending[1:]
+                          if (w := self._locate("m2", moment, ("entry",))) is not None), None)
+                 or f"a rollout value on another rank (of {self.world_size})")
+        self._stop(iteration, where, "from the env, before the PPO update")
+
+    def _state_tensors(self) -> list[tuple[str, torch.Tensor]]:
+        """The tensors a checkpoint's model and normalizer hold, named as in their state dicts."""
+        named = [(f"parameter {k}", v) for k, v in self.actor_critic.state_dict().items() if v.is_floating_point()]
+        named += [(f"normalizer {k}", v) for k, v in self.normalizer.state_dict().items()
+                  if isinstance(v, torch.Tensor) and v.is_floating_point()]
+        return named
+
+    def _first_nonfinite_state(self) -> str | None:
+        """The first non-finite model parameter or normalizer statistic (one device sync when all are finite)."""
+        named = self._state_tensors()
+        if not named or bool(torch.stack([torch.isfinite(t).all() for _, t in named]).all()):
+            return None
+        return next((where for name, t in named if (where := self._locate(name, t)) is not None), None)
+
+    def _check_update(self, iteration: int, losses: dict) -> None:
+        """The losses of the PPO update just run and every parameter and normalizer statistic are finite;
+        else TrainingError (the run's checkpoints are left as they are)."""
+        bad_loss = next((f"{key} = {value}" for key, value in losses.items()
+                         if isinstance(value, (int, float)) and not math.isfinite(value)), None)
+        named = self._state_tensors()
+        ok = (torch.stack([torch.isfinite(t).all() for _, t in named]).all() if bad_loss is None
+              else torch.zeros((), dtype=torch.bool, device=self.device))
+        if self._all_ranks_ok(ok):
+            return
+        where = (bad_loss or next((w for name, t in named if (w := self._locate(name, t)) is not None), None)
+                 or f"a value on another rank (of {self.world_size})")
+        self._stop(iteration, where, "after the PPO update")
+
     # -------------------------------------------------------------------------------- checkpoints
     def _save_to_log_dir(self) -> None:
         if self.log_dir is None:
@@ -640,7 +737,13 @@ class OnPolicyRunner:
 
         Contents: model, optimizer, normalizer, iteration, learning rate, config, obs/action sizes, world
         size, and per rank its RNG states (torch, CUDA, NumPy, Python) and env state.
+
+        Raises:
+            TrainingError: a model parameter or normalizer statistic is not finite (nothing is written).
         """
+        bad = self._first_nonfinite_state()
+        if bad is not None:  # the weights of a run gone bad are never written (latest keeps the good one)
+            raise TrainingError(f"{path}: not saved: {bad} is not finite (iteration {self.iteration})")
         rank_state = self._rank_state()
         if self.distributed is not None and self.distributed.world_size > 1:
             rank_states = self.distributed.all_gather_object(rank_state)
