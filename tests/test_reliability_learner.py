@@ -296,3 +296,31 @@ def test_save_refuses_non_finite_weights(tmp_path):
         runner.save(tmp_path / "bad.pt")
     assert not (tmp_path / "bad.pt").exists()
     _assert_finite_checkpoint(tmp_path / "good.pt")
+
+
+# ------------------------------------------------------------------ checkpoint field types
+
+
+@pytest.mark.parametrize("field, value, why", [
+    ("num_obs", "510", "must be an integer, got str"),
+    ("num_actions", 51.5, "must be an integer, got float"),
+    ("num_actions", None, "must be an integer, got NoneType"),
+    ("iteration", torch.tensor([1.0, 2.0]), "must be an integer, got Tensor"),
+    ("num_obs", 0, "must be >= 1, got 0"),
+    ("model", [torch.zeros(3)], "must map names to tensors, got list"),
+    ("normalizer", {"mean": [0.0]}, "must map names to tensors, got dict"),
+    ("ppo_cfg", "adaptive", "must be a mapping of ppo settings, got str"),
+])
+def test_checkpoint_fields_of_the_wrong_type_are_refused_naming_the_field(tmp_path, field, value, why):
+    from shapeverse_warp.errors import CheckpointError
+    from shapeverse_warp.rl.runner import _read_checkpoint, resolve_checkpoint
+
+    data = torch.load(resolve_checkpoint("pretrained"), weights_only=True)
+    data[field] = value
+    path = tmp_path / "bad.pt"
+    torch.save(data, path)
+    with pytest.raises(CheckpointError) as info:
+        _read_checkpoint(path, "cpu")
+    assert str(info.value) == f"{path}: field {field!r} {why}"
+    # The shipped checkpoint itself passes the same checks.
+    assert _read_checkpoint(resolve_checkpoint("pretrained"), "cpu")["num_actions"] == 52

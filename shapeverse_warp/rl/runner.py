@@ -102,7 +102,33 @@ def _read_checkpoint(path: Path, device: torch.device | str) -> dict:
         raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: {detail})") from exc
     if not isinstance(data, dict) or "model" not in data or "num_obs" not in data:
         raise CheckpointError(f"{path}: not a shapeverse_warp PPO checkpoint (missing 'model'/'num_obs')")
+    _check_checkpoint_fields(path, data)
     return data
+
+
+def _check_checkpoint_fields(path: Path, data: dict) -> None:
+    """Every field a loader reads has the type it expects, or one CheckpointError line names the field."""
+    def bad(field, why):
+        raise CheckpointError(f"{path}: field {field!r} {why}")
+
+    for field in ("num_obs", "num_actions", "iteration"):
+        value = data.get(field)
+        if field == "iteration" and value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, torch.Tensor)) or (
+                isinstance(value, torch.Tensor) and (value.numel() != 1 or value.is_floating_point())):
+            bad(field, f"must be an integer, got {type(value).__name__}")
+        if int(value) < (0 if field == "iteration" else 1):
+            bad(field, f"must be >= {0 if field == 'iteration' else 1}, got {int(value)}")
+    for field in ("model", "normalizer"):
+        value = data.get(field)
+        if field == "normalizer" and value is None:
+            continue
+        if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                                  for k, v in value.items()):
+            bad(field, f"must map names to tensors, got {type(value).__name__}")
+    if "ppo_cfg" in data and not isinstance(data["ppo_cfg"], (dict, type(None))):
+        bad("ppo_cfg", f"must be a mapping of ppo settings, got {type(data['ppo_cfg']).__name__}")
 
 
 def _to_storable(value):
