@@ -14,7 +14,7 @@ import signal
 from collections.abc import Iterator
 from pathlib import Path
 
-_state = {"signum": None, "deferring": 0, "installed": False}
+_state = {"signum": None, "deferring": 0, "installed": False, "shielded": 0, "held": None}
 
 
 class Interrupted(KeyboardInterrupt):
@@ -40,7 +40,29 @@ def _handler(signum, frame) -> None:
     if _state["deferring"] and _state["signum"] is None:
         _state["signum"] = signum
         return
+    if _state["shielded"]:
+        # A checkpoint is being written: raising inside it (torch's writer turns the exception into a
+        # RuntimeError) would end the run with a traceback and exit 1. Held until the write is complete.
+        _state["held"] = _state["held"] or signum
+        return
     raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def shielded() -> Iterator[None]:
+    """A block that a signal must not cut in two (a checkpoint write). A signal arriving inside is held: at
+    the block's end it is dropped when the run is already stopping on a recorded signal (the stop path
+    raises :class:`TrainingStopped` with that one), else raised as :class:`Interrupted`."""
+    _state["shielded"] += 1
+    try:
+        yield
+    finally:
+        _state["shielded"] -= 1
+        held = _state["held"]
+        if not _state["shielded"] and held is not None:
+            _state["held"] = None
+            if _state["signum"] is None:
+                raise Interrupted(held)
 
 
 @contextlib.contextmanager
@@ -49,7 +71,7 @@ def graceful_stop() -> Iterator[None]:
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in previous:
         signal.signal(sig, _handler)
-    _state.update(signum=None, installed=True)
+    _state.update(signum=None, installed=True, held=None)
     try:
         yield
     finally:

@@ -348,3 +348,56 @@ def test_checkpoint_fields_of_the_wrong_type_are_refused_naming_the_field(tmp_pa
     assert str(info.value) == f"{path}: field {field!r} {why}"
     # The shipped checkpoint itself passes the same checks.
     assert _read_checkpoint(resolve_checkpoint("pretrained"), "cpu")["num_actions"] == 52
+
+
+# ------------------------------------------------------------------ a second signal during a checkpoint
+
+
+def test_a_second_sigterm_during_a_checkpoint_write_waits_for_it(tmp_path, monkeypatch):
+    """Real SIGTERMs to this process under the entry points' handlers: the first arrives during a rollout and
+    is recorded (the run stops after the iteration), the second arrives while the checkpoint is written (from
+    inside ``save``) and is held, so the checkpoint is complete and the run ends with TrainingStopped (exit
+    143), not a traceback. A signal in a shielded block with no stop pending is raised after the block."""
+    import signal
+
+    from shapeverse_warp import signals
+    from shapeverse_warp.rl.runner import OnPolicyRunner, resolve_checkpoint
+
+    class SignalledEnv:
+        def __init__(self):
+            self.inner, self.steps = ToyPointMassEnv(4, seed=0), 0
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def step(self, actions):
+            self.steps += 1
+            if self.steps == 3:
+                os.kill(os.getpid(), signal.SIGTERM)  # the first signal, during the rollout
+            return self.inner.step(actions)
+
+    runner = OnPolicyRunner(SignalledEnv(), _cfg(), log_dir=tmp_path, seed=0, progress_bar=False)
+    real_save = runner.save
+    sent = []
+
+    def save_with_signal(path):
+        sent.append(path)
+        os.kill(os.getpid(), signal.SIGTERM)  # the second signal, in the middle of the checkpoint
+        real_save(path)
+
+    monkeypatch.setattr(runner, "save", save_with_signal)
+    with signals.graceful_stop():
+        with pytest.raises(signals.TrainingStopped) as info:
+            runner.learn(3, save_interval=0)
+        assert info.value.signum == signal.SIGTERM and signals.exit_status(info.value.signum) == 143
+        assert len(sent) == 1 and info.value.iteration == 1
+        data = torch.load(resolve_checkpoint(tmp_path), weights_only=True)
+        assert data["iteration"] == 1 and all(torch.isfinite(v).all() for v in data["model"].values())
+        # No stop pending: the held signal is raised once the block ends, not inside it.
+        signals._state["signum"] = None
+        inside = []
+        with pytest.raises(signals.Interrupted):
+            with signals.shielded():
+                os.kill(os.getpid(), signal.SIGTERM)
+                inside.append("still running")
+        assert inside == ["still running"]

@@ -742,12 +742,13 @@ class OnPolicyRunner:
             return
         checkpoint_dir = self.log_dir / "checkpoints"
         path = checkpoint_dir / f"model_{self.iteration}.pt"
-        self.save(path)
-        if self.is_main:
-            atomic_write(checkpoint_dir / LATEST_NAME, lambda file: file.write(f"{path.name}\n".encode()),
-                         durable=True)
-            if self.keep_checkpoints:
-                prune_checkpoints(checkpoint_dir, self.keep_checkpoints)
+        with signals.shielded():  # a second signal waits for the checkpoint and its pointer
+            self.save(path)
+            if self.is_main:
+                atomic_write(checkpoint_dir / LATEST_NAME, lambda file: file.write(f"{path.name}\n".encode()),
+                             durable=True)
+        if self.is_main and self.keep_checkpoints:
+            prune_checkpoints(checkpoint_dir, self.keep_checkpoints)
 
     def _rank_state(self) -> dict:
         env_state = None
