@@ -284,6 +284,7 @@ def precheck(argv: list[str], config_dir: Path, purpose: str) -> None:
         sys.exit(2)
     try:
         validate_config(cfg, purpose)
+        check_motion_file(cfg)
         if purpose == "train":
             check_fresh_run_dir(cfg)
     except Exception as exc:
@@ -296,6 +297,20 @@ def precheck(argv: list[str], config_dir: Path, purpose: str) -> None:
         from hydra.core.global_hydra import GlobalHydra
 
         GlobalHydra.instance().clear()
+
+
+def check_motion_file(cfg) -> None:
+    """A motion given as a file is read once before hydra starts: a file that cannot be loaded (bad format,
+    nested too deeply, degenerate clip) is refused before the run directory exists. Embedded clips are not
+    read here."""
+    from omegaconf import OmegaConf
+
+    from shapeverse_warp.motion.loaders import EMBEDDED, load_motion
+
+    motion = OmegaConf.to_container(cfg.motion, resolve=True)
+    if motion.get("clip") in EMBEDDED:
+        return
+    load_motion(motion)
 
 
 def run_main(main, argv: list[str], config_dir: Path, purpose: str) -> int:

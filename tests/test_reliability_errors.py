@@ -126,7 +126,7 @@ def test_recursion_through_training(tmp_path):
     run_dir = tmp_path / "run"
     one_error(train(f"motion.clip={path}", f"hydra.run.dir={run_dir}", *TRAIN_ARGS), "deep.json",
               "nested too deeply")
-    assert not (run_dir / "checkpoints").exists() and not (run_dir / "metrics.csv").exists()
+    assert not run_dir.exists()  # refused before hydra creates the run directory
 
 
 def test_recursion_generic_line():
