@@ -71,6 +71,8 @@ def error_line(exc: BaseException) -> str | None:
       e.g. ``No space left on device`` raised by ``write``).
     * RecursionError (input nested beyond Python's recursion limit), MemoryError, OverflowError (a number
       too large to compute with): what happened, in one line.
+    * any other exception raised from or while handling an OSError (a checkpoint writer's RuntimeError on a
+      full disk): the OSError's line.
     """
     from omegaconf.errors import OmegaConfBaseException
 
@@ -89,6 +91,24 @@ def error_line(exc: BaseException) -> str | None:
         return f"out of memory ({type(exc).__name__}{': ' + _first_line(exc) if text else ''})"
     if isinstance(exc, OverflowError):
         return f"a number is too large to compute with (OverflowError: {_first_line(exc)})"
+    cause = _os_error_behind(exc)
+    if cause is not None:
+        # A library that turns a failed write into its own error (torch's checkpoint writer raises
+        # RuntimeError after the OSError of a full disk): the OSError is what the user can act on.
+        return oserror_line(cause)
+    return None
+
+
+def _os_error_behind(exc: BaseException) -> OSError | None:
+    """The OSError an exception was raised from or while handling (its ``__cause__`` / ``__context__``
+    chain), or None."""
+    seen = set()
+    link = exc.__cause__ or exc.__context__
+    while link is not None and id(link) not in seen:
+        if isinstance(link, OSError):
+            return link
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
     return None
 
 

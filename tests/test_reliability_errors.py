@@ -357,3 +357,21 @@ def test_corpus_size():
 
     tests = [f for name, f in globals().items() if name.startswith("test_") and callable(f)]
     assert len(tests) >= 15 and all(inspect.isfunction(f) for f in tests)
+
+
+def test_oserror_behind_a_checkpoint_writers_runtime_error(tmp_path):
+    """torch's checkpoint writer answers a failed write (here EFBIG from a file-size limit, as ENOSPC on a
+    full disk) with its own RuntimeError raised while handling the OSError: the user gets the OSError's line
+    naming the checkpoint, exit 2, and the checkpoint already there is untouched."""
+    target = tmp_path / "ck.pt"
+    target.write_bytes(b"the earlier checkpoint")
+    code = (
+        "import resource, signal, torch\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (100000, 100000))\n"
+        "from shapeverse_warp.entry import guarded\n"
+        "from shapeverse_warp.io.atomic import atomic_write\n"
+        f"guarded(atomic_write, {str(target)!r}, lambda f: torch.save({{'w': torch.zeros(100000)}}, f))\n")
+    one_error(python(code), "ck.pt", "File too large")
+    assert target.read_bytes() == b"the earlier checkpoint"
+    assert [p.name for p in tmp_path.iterdir()] == ["ck.pt"]  # no temporary left behind
