@@ -239,8 +239,10 @@ def check_fresh_run_dir(cfg, run_dir: Path | None = None) -> None:
             return
     from shapeverse_warp.outputs import check_unlocked
 
-    # A live run there: refused before hydra writes its config or an overwrite removes anything.
-    check_unlocked(run_dir)
+    # A live run there: refused before hydra writes its config or an overwrite removes anything. The ranks of
+    # one distributed run share rank 0's lock, so only rank 0 checks.
+    if int(os.environ.get("RANK", "0") or 0) == 0:
+        check_unlocked(run_dir)
     resume = cfg.train.get("resume")
     if resume in (True, "true", "True"):
         pointer = Path(run_dir) / "checkpoints" / "latest"
