@@ -401,3 +401,22 @@ def test_a_second_sigterm_during_a_checkpoint_write_waits_for_it(tmp_path, monke
                 os.kill(os.getpid(), signal.SIGTERM)
                 inside.append("still running")
         assert inside == ["still running"]
+
+
+@pytest.mark.parametrize("fps", [np.array([60.0, 30.0]), np.array(["60"]), np.zeros((0,))])
+def test_native_clip_whose_fps_is_not_one_number_is_refused(tmp_path, fps):
+    import zipfile
+
+    from shapeverse_warp.motion.loaders import load_motion
+
+    good = tmp_path / "good.npz"
+    load_motion("walk").to_npz(good)
+    bad = tmp_path / "bad.npz"
+    with np.load(good, allow_pickle=False) as data:
+        arrays = {key: data[key] for key in data.files}
+    arrays["fps"] = fps
+    np.savez(bad, **arrays)
+    assert zipfile.is_zipfile(bad)
+    with pytest.raises(MotionFormatError, match=r"bad\.npz.*fps.*expected one number"):
+        load_motion(str(bad))
+    assert load_motion(str(good)).fps == pytest.approx(60.0)  # the same archive with one number loads

@@ -93,7 +93,10 @@ def load_native(path) -> MotionClip:
             _common.check_finite(path, "root_pos", root_pos)
             joint_rot = _common.check_unit_quats(path, "joint_rot", joint_rot)
             meta = json.loads(str(data["metadata"])) if "metadata" in data else {}
-            fps = float(data["fps"])
+            if np.asarray(data["fps"]).size != 1 or not np.issubdtype(np.asarray(data["fps"]).dtype, np.number):
+                raise _common.fail(path, "fps", f"expected one number, got an array of shape "
+                                                f"{np.asarray(data['fps']).shape} ({np.asarray(data['fps']).dtype})")
+            fps = float(np.asarray(data["fps"]).reshape(()))
             if not np.isfinite(fps) or fps <= 0.0:
                 raise _common.fail(path, "fps", f"frame rate {fps:g} Hz must be positive and finite")
             clip = MotionClip(
