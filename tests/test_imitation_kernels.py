@@ -441,6 +441,22 @@ def test_time_and_reset_kernels_match_twins(device, rng):
     assert set(np.round(ri.rate_from_action(0, 0.3, 0.7, 1.15, 1.0, np.array([[2.0], [-2.0], [0.5]])), 6)) == {
         1.15, 0.7}
 
+    done_mask = np.array([1, 0, 1, 0, 0, 1, 0, 1, 1], dtype=np.int32)
+    rate_io = _f(rate)
+    wp.launch(ki.reset_rate_kernel, dim=env_count, inputs=[_i(done_mask)], outputs=[rate_io])
+    np.testing.assert_allclose(rate_io.numpy(), ri.reset_rate(done_mask, rate), rtol=1e-6)
+    assert not np.allclose(rate_io.numpy(), rate)  # the done envs moved to 1
+
+    velocities = [rng.normal(size=(env_count, B, 3)) for _ in range(3)]
+    arrays = [_v3(v) for v in velocities]
+    wp.launch(ki.scale_reference_velocity_kernel, dim=(env_count, B), inputs=[_f(rate), _i(done_mask)],
+              outputs=arrays)
+    for got, want in zip(arrays, ri.scale_reference_velocity(rate, done_mask, *velocities), strict=True):
+        np.testing.assert_allclose(got.numpy(), want, rtol=1e-5, atol=1e-6)
+    # Masked-out envs keep their velocities; masked ones are ρ times theirs.
+    np.testing.assert_allclose(arrays[2].numpy()[1], velocities[2][1], rtol=1e-6)
+    np.testing.assert_allclose(arrays[2].numpy()[0], rate[0] * velocities[2][0], rtol=1e-5)
+
     counter = _i([41])
     wp.launch(ki.count_step_kernel, dim=1, inputs=[counter])
     np.testing.assert_array_equal(counter.numpy(), ri.count_step([41]))

@@ -279,6 +279,17 @@ def rate_from_action(column, rate_scale, rate_min, rate_max, action_clip, action
     return np.clip(1.0 + rate_scale * a, rate_min, rate_max)
 
 
+def reset_rate(done, rate):
+    """Twin of ``reset_rate_kernel``: returns the rates (N,)."""
+    return np.where(np.asarray(done) != 0, 1.0, np.asarray(rate, dtype=np.float64))
+
+
+def scale_reference_velocity(rate, mask, body_lin_vel, body_ang_vel, joint_ang_vel):
+    """Twin of ``scale_reference_velocity_kernel``: returns the three velocity arrays (N, B, 3)."""
+    factor = np.where(np.asarray(mask) != 0, np.asarray(rate, dtype=np.float64), 1.0)[:, None, None]
+    return tuple(factor * np.asarray(v, dtype=np.float64) for v in (body_lin_vel, body_ang_vel, joint_ang_vel))
+
+
 def root_from_reference(ref_body_pos, ref_body_lin_vel):
     """Twin of ``root_from_reference_kernel``: returns (root_pos (N, 3), root_vel (N, 3))."""
     return np.array(ref_body_pos[:, 0], dtype=np.float64), np.array(ref_body_lin_vel[:, 0], dtype=np.float64)
