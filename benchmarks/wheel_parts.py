@@ -7,7 +7,7 @@ The tree is what a call sends besides the part: the tracked files and the untrac
 Where a part and the tree exceed the limit, whole wheels move to a part with room; where that is not enough,
 the part's piece of a split wheel (``<wheel>.partNN``) is cut in two and the pieces are numbered again in join
 order, so the last part's ``cat <wheel>.part*`` joins the same bytes. A piece that fits nowhere
-starts a new folder, and the ``LAST`` marker (the part that joins and installs) moves to the folder staged last.
+starts a new folder, as does a whole wheel that fits in no part, and the ``LAST`` marker (the part that joins and installs) moves to the folder staged last.
 Prints the staging order: one device call per folder, in that order, each carrying only its folder.
 """
 
@@ -97,7 +97,12 @@ def rebalance(whl: Path, budget: int, dry_run: bool = False) -> list[tuple[Path,
                 continue
             pieces = sorted((p for p in folder.iterdir() if ".whl.part" in p.name), key=lambda p: -p.stat().st_size)
             if not pieces or pieces[0].stat().st_size <= excess:
-                raise SystemExit(f"{folder}: over the budget by {excess} bytes and nothing to move or cut")
+                # No part has room and nothing can be cut: a whole wheel that removes the excess opens a new part.
+                whole = [f for f in files if excess <= f.stat().st_size <= budget]
+                if not whole:
+                    raise SystemExit(f"{folder}: over the budget by {excess} bytes and nothing to move or cut")
+                move(whole[0], new_folder())
+                continue
             piece = pieces[0]
             target = with_room(excess, folder) or with_room(1, folder) or new_folder()
             cut = min(excess, room(target))  # the rest of the excess goes on the next round

@@ -54,3 +54,21 @@ def test_parts_within_the_budget_are_left_alone(tmp_path):
     rebalance(tmp_path, 1000)
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
     assert _joined(tmp_path) == original
+
+
+def test_a_whole_wheel_that_fits_no_part_opens_a_new_one(tmp_path):
+    """A part of two unsplittable wheels that together overflow it, beside a full part: one wheel moves to a
+    new part, which becomes the one staged last."""
+    original = _layout(tmp_path, [650], {})
+    last = tmp_path / "p2"
+    last.mkdir()
+    (last / "stage.sh").write_text("#!/bin/sh\n")
+    (last / "mujoco.whl").write_bytes(b"m" * 300)
+    (last / "usd.whl").write_bytes(b"u" * 420)
+    (tmp_path / "p1" / "LAST").rename(last / "LAST")
+    rebalance(tmp_path, 700)
+    folders = part_folders(tmp_path)
+    assert [f.name for f in folders] == ["p1", "p2", "p3"] and all(folder_bytes(f) <= 700 for f in folders)
+    assert (folders[-1] / "LAST").exists() and (folders[-1] / "stage.sh").exists()
+    assert sorted(p.name for f in folders for p in f.glob("*.whl")) == ["mujoco.whl", "usd.whl"]
+    assert _joined(tmp_path) == original
