@@ -7,7 +7,9 @@ The tree is what a call sends besides the part: the tracked files and the untrac
 Where a part and the tree exceed the limit, whole wheels move to a part with room; where that is not enough,
 the part's piece of a split wheel (``<wheel>.partNN``) is cut in two and the pieces are numbered again in join
 order, so the last part's ``cat <wheel>.part*`` joins the same bytes. A piece that fits nowhere
-starts a new folder, as does a whole wheel that fits in no part, and the ``LAST`` marker (the part that joins and installs) moves to the folder staged last.
+starts a new folder, as does a whole wheel that fits in no part, and the ``LAST`` marker (the part that
+joins and installs) moves to the folder staged last. Last, each split wheel is joined here as the last part will
+join it and opened as a zip archive: a wheel that does not join is named and the exit status is 1.
 Prints the staging order: one device call per folder, in that order, each carrying only its folder.
 """
 
@@ -83,44 +85,68 @@ def rebalance(whl: Path, budget: int, dry_run: bool = False) -> list[tuple[Path,
         fits = [t for t in folders if t is not source and room(t) >= need]
         return max(fits, key=room) if fits else None
 
-    for folder in list(folders):
-        while sizes[folder] > budget:
-            excess = sizes[folder] - budget
-            # Whole files first (wheels, or pieces of a split wheel: their names keep the join order), the
-            # smallest one that removes the excess, else the largest one that fits somewhere.
-            files = sorted((p for p in folder.iterdir() if ".whl" in p.name), key=lambda p: p.stat().st_size)
-            placeable = [(f, with_room(f.stat().st_size, folder)) for f in files]
-            placeable = [(f, t) for f, t in placeable if t is not None]
-            enough = [(f, t) for f, t in placeable if f.stat().st_size >= excess]
-            if enough or placeable:
-                move(*(enough[0] if enough else placeable[-1]))
-                continue
-            pieces = sorted((p for p in folder.iterdir() if ".whl.part" in p.name), key=lambda p: -p.stat().st_size)
-            if not pieces or pieces[0].stat().st_size <= excess:
-                # No part has room and nothing can be cut: a whole wheel that removes the excess opens a new part.
-                whole = [f for f in files if excess <= f.stat().st_size <= budget]
-                if not whole:
-                    raise SystemExit(f"{folder}: over the budget by {excess} bytes and nothing to move or cut")
-                move(whole[0], new_folder())
-                continue
-            piece = pieces[0]
-            target = with_room(excess, folder) or with_room(1, folder) or new_folder()
-            cut = min(excess, room(target))  # the rest of the excess goes on the next round
-            sizes[folder] -= cut
-            sizes[target] += cut
-            base = piece.name.split(".whl.part")[0]
-            tail = target / f"{base}.whl.part{len(order[base]):02d}t"  # renamed in join order below
-            order[base].insert(order[base].index(piece) + 1, tail)
-            if not dry_run:
-                data = piece.read_bytes()
-                tail.write_bytes(data[len(data) - cut:])
-                piece.write_bytes(data[: len(data) - cut])
-    if not dry_run:
-        for base, pieces in order.items():
-            temporary = [p.rename(p.with_name(p.name + ".tmp")) for p in pieces]
-            for k, path in enumerate(temporary):
-                path.rename(path.with_name(f"{base}.whl.part{k:02d}"))
+    # The pieces are renamed in join order even when a part cannot be made to fit (SystemExit below): a
+    # half-done cut must still join to the same bytes.
+    try:
+        for folder in list(folders):
+            while sizes[folder] > budget:
+                excess = sizes[folder] - budget
+                # Whole files first (wheels, or pieces of a split wheel: their names keep the join order), the
+                # smallest one that removes the excess, else the largest one that fits somewhere.
+                files = sorted((p for p in folder.iterdir() if ".whl" in p.name), key=lambda p: p.stat().st_size)
+                placeable = [(f, with_room(f.stat().st_size, folder)) for f in files]
+                placeable = [(f, t) for f, t in placeable if t is not None]
+                enough = [(f, t) for f, t in placeable if f.stat().st_size >= excess]
+                if enough or placeable:
+                    move(*(enough[0] if enough else placeable[-1]))
+                    continue
+                pieces = sorted((p for p in folder.iterdir() if ".whl.part" in p.name), key=lambda p: -p.stat().st_size)
+                if not pieces or pieces[0].stat().st_size <= excess:
+                    # No part has room and nothing can be cut: a whole wheel that removes the excess opens a new part.
+                    whole = [f for f in files if excess <= f.stat().st_size <= budget]
+                    if not whole:
+                        raise SystemExit(f"{folder}: over the budget by {excess} bytes and nothing to move or cut")
+                    move(whole[0], new_folder())
+                    continue
+                piece = pieces[0]
+                target = with_room(excess, folder) or with_room(1, folder) or new_folder()
+                cut = min(excess, room(target))  # the rest of the excess goes on the next round
+                sizes[folder] -= cut
+                sizes[target] += cut
+                base = piece.name.split(".whl.part")[0]
+                tail = target / f"{base}.whl.part{len(order[base]):02d}t"  # renamed in join order below
+                order[base].insert(order[base].index(piece) + 1, tail)
+                if not dry_run:
+                    data = piece.read_bytes()
+                    tail.write_bytes(data[len(data) - cut:])
+                    piece.write_bytes(data[: len(data) - cut])
+    finally:
+        if not dry_run:
+            for base, pieces in order.items():
+                temporary = [p.rename(p.with_name(p.name + ".tmp")) for p in pieces]
+                for k, path in enumerate(temporary):
+                    path.rename(path.with_name(f"{base}.whl.part{k:02d}"))
     return [(folder, sizes[folder]) for folder in part_folders(whl)] if not dry_run else list(sizes.items())
+
+
+def check_joins(whl: Path) -> list[str]:
+    """Joins each split wheel's pieces in the order the last part's ``cat <wheel>.part*`` uses and opens the
+    result as a zip archive; returns the wheels that do not join to a valid archive (nothing staged then)."""
+    import io
+    import zipfile
+
+    pieces: dict[str, list[Path]] = {}
+    for piece in (p for f in part_folders(whl) for p in f.iterdir() if ".whl.part" in p.name):
+        pieces.setdefault(piece.name.split(".whl.part")[0], []).append(piece)
+    broken = []
+    for base, parts in sorted(pieces.items()):
+        data = b"".join(p.read_bytes() for p in sorted(parts, key=lambda p: p.name))
+        try:
+            if zipfile.ZipFile(io.BytesIO(data)).testzip() is not None:
+                broken.append(base)
+        except zipfile.BadZipFile:
+            broken.append(base)
+    return broken
 
 
 def main(argv=None) -> int:
@@ -137,6 +163,9 @@ def main(argv=None) -> int:
     for folder, size in rebalance(args.dir, budget, args.dry_run):
         last = "  (joins and installs: stage it last)" if (folder / "LAST").exists() else ""
         print(f"{folder}: {size / 1e6:.2f} MB{last}")
+    if not args.dry_run and (broken := check_joins(args.dir)):
+        print(f"{', '.join(broken)}: the pieces do not join to a valid wheel; run ../shared/tools/gpu-wheels.sh again")
+        return 1
     return 0
 
 

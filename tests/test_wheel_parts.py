@@ -72,3 +72,31 @@ def test_a_whole_wheel_that_fits_no_part_opens_a_new_one(tmp_path):
     assert (folders[-1] / "LAST").exists() and (folders[-1] / "stage.sh").exists()
     assert sorted(p.name for f in folders for p in f.glob("*.whl")) == ["mujoco.whl", "usd.whl"]
     assert _joined(tmp_path) == original
+
+
+def test_check_joins_opens_the_joined_wheel_and_names_a_broken_one(tmp_path):
+    """A real zip archive cut into pieces over two parts joins back (check_joins: none broken); pieces whose
+    names give another join order are named."""
+    import io
+    import zipfile
+
+    from wheel_parts import check_joins
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        archive.writestr("warp/__init__.py", "x = 1\n" * 4000)
+        archive.writestr("warp/native.bin", np.random.default_rng(1).bytes(30000))
+    data = buffer.getvalue()
+    for k, (lo, hi) in enumerate([(0, len(data) // 2), (len(data) // 2, len(data))]):
+        folder = tmp_path / f"p{k + 1}"
+        folder.mkdir()
+        (folder / "stage.sh").write_text("#!/bin/sh\n")
+        (folder / f"{WHEEL}.part{k:02d}").write_bytes(data[lo:hi])
+    (tmp_path / "p2" / "LAST").write_text("")
+    rebalance(tmp_path, len(data) // 3 + 2000)
+    assert check_joins(tmp_path) == []
+    first, second = sorted(p for f in part_folders(tmp_path) for p in f.glob(f"{WHEEL}.part*"))[:2]
+    first_bytes, second_bytes = first.read_bytes(), second.read_bytes()
+    first.write_bytes(second_bytes)
+    second.write_bytes(first_bytes)
+    assert check_joins(tmp_path) == [WHEEL.split(".whl")[0]]
