@@ -2,9 +2,9 @@
 
 Reading (:func:`load_bvh`):
 
-* Text: UTF-8 (a byte-order mark is accepted). The hierarchy is parsed without recursion (any depth);
-  the frame block is parsed in one pass into a preallocated array whose size the header may claim only
-  if the file is large enough to hold it (every value takes at least two bytes).
+* Text: UTF-8 (a byte-order mark is accepted); LF, CR LF and CR-only line ends read alike. The hierarchy
+  is parsed without recursion (any depth); the frame block is parsed in one pass into a preallocated array
+  whose size the header may claim only if the file is large enough to hold it (every value takes at least two bytes).
 * Channels: any Euler order per joint (the local rotation is the product of the listed rotation channels
   in order, ``R = R_1 R_2 R_3``), per-joint channel counts (0/1/2/3/6; position channels are read for the
   root), ``End Site`` blocks.
@@ -251,6 +251,15 @@ def _parse(path: Path, text: str):
     return joints, frame_time, values
 
 
+def normalize_newlines(text: str) -> str:
+    """CR LF (Windows) and lone CR (classic Mac OS) line ends as LF, so that line numbers in messages and the
+    ``MOTION`` / ``Frames:`` lines are found alike whatever the file's line ends (a CR-only file has no LF at
+    all). Copies the text only when it holds a CR."""
+    if "\r" not in text:
+        return text
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
 def _euler_quat(order: str, angles_deg: np.ndarray) -> np.ndarray:
     """Product ``R_1 R_2 R_3`` of rotations about the axes in ``order`` (e.g. "ZXY"), angles (F, 3) [deg]."""
     q = np.zeros((angles_deg.shape[0], 4))
@@ -491,7 +500,7 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
         MotionFormatError: naming the file, the field and what to pass.
     """
     path = Path(path)
-    text = _common.read_text(path)
+    text = normalize_newlines(_common.read_text(path))
     joints, frame_time, values = _parse(path, text)
     del text
     frame_count = len(values)
