@@ -457,6 +457,144 @@ def rest_corrections(joints, rest, mapping, frame) -> np.ndarray:
     return out
 
 
+POSE_HINGES = {"hip": ("hip", "knee", "ankle", "knee"), "knee": ("hip", "knee", "ankle", "knee"),
+               "shoulder": ("shoulder", "elbow", "wrist", "elbow"), "elbow": ("shoulder", "elbow", "wrist", "elbow")}
+"""Bodies whose twist comes from a hinge the motion bends: part -> (upper, middle, lower joint, hinge body)."""
+MIN_HINGE_BEND = 0.1
+"""Mean sine of the bend below which a hinge's axis is not taken from the motion (a limb held straight)."""
+
+
+def rest_stands(rest, mapping) -> bool:
+    """Whether the file's OFFSET pose (all rotations zero) is a standing pose: the trunk (root -> the highest
+    mapped spine, neck or head joint) points along the legs' up (mid-hips - mid-ankles). LAFAN1's OFFSET
+    pose is a straight line along +X, the legs folded onto the trunk: no body frame can come from it."""
+    idx = skeleton.body_index
+    hips = 0.5 * (rest[mapping[idx("left_hip")]] + rest[mapping[idx("right_hip")]])
+    ankles = 0.5 * (rest[mapping[idx("left_ankle")]] + rest[mapping[idx("right_ankle")]])
+    for name in ("head", "neck", "spine3", "spine2", "spine1"):
+        if idx(name) in mapping:
+            trunk = rest[mapping[idx(name)]] - rest[mapping[0]]
+            if np.linalg.norm(trunk) > 1e-9:
+                return float(trunk @ (hips - ankles)) > 0.0
+    return True
+
+
+def _two_vector(a, b, u, v) -> np.ndarray:
+    """The rotation taking ``a`` exactly onto ``u`` and ``b`` (its part normal to ``a``) onto ``v``'s part
+    normal to ``u`` (unit quaternion)."""
+    def basis(x, y):
+        x = x / np.linalg.norm(x)
+        y = y - (y @ x) * x
+        y = y / np.linalg.norm(y)
+        return np.stack([x, y, np.cross(x, y)], axis=1)
+
+    return rm.quat_from_matrix(basis(u, v) @ basis(a, b).T)
+
+
+def _mean_quat(q: np.ndarray) -> np.ndarray:
+    """Chordal mean of unit quaternions (F, 4) (signs aligned with the first)."""
+    q = np.where((q @ q[0] < 0.0)[:, None], -q, q)
+    m = q.sum(axis=0)
+    return m / np.linalg.norm(m)
+
+
+def pose_corrections(joints, mapping, glob, pos, leg) -> np.ndarray:
+    """``E_b`` (B, 4) for rigs whose OFFSET pose is no pose (:func:`rest_stands` false), from the motion.
+
+    Every mapped body's bone (joint -> mapped child, else its only child or End Site), seen in the file
+    joint's local frame, becomes our T-pose bone direction: the segment lies along the actor's. The twist
+    about it comes from the motion: thighs and shanks take the knee's hinge (the normal of the hip, knee and
+    ankle joints' plane, bending forward; upper arms and forearms the elbow's), the pelvis its right hip ->
+    left hip line (our +Y) and its spine (root -> the first trunk joint away from it: our +Z), and every other body the twist that makes its mean local rotation
+    twist-free (a body without a bone: its mean local rotation the identity).
+
+    Args:
+        glob: {file joint: global rotations (F, 4)} of the mapped joints and their ancestors.
+        pos: {file joint: positions (F, 3)} [file units], the same joints.
+        leg: leg length [file units].
+    """
+    idx = skeleton.body_index
+    dirs = _nominal_bone_directions()
+    axes = skeleton.joint_axes().astype(np.float64)
+    out = np.zeros((skeleton.BODY_COUNT, 4))
+    owner = np.zeros(skeleton.BODY_COUNT, dtype=int)  # the file joint whose rotation drives each body
+
+    def local(j, v):
+        """Vectors (F, 3) in joint j's local frame, summed over the frames."""
+        return rm.quat_rotate_inv(glob[j], v).sum(axis=0)
+
+    root = mapping[0]
+    left = local(root, pos[mapping[idx("left_hip")]] - pos[mapping[idx("right_hip")]])
+    up = None
+    for name in ("spine1", "spine2", "spine3", "neck", "head"):  # the first trunk joint away from the root
+        if idx(name) in mapping:
+            v = local(root, pos[mapping[idx(name)]] - pos[root])
+            if np.linalg.norm(v) > 0.05 * leg * len(pos[root]):
+                up = v
+                break
+    if up is None:  # no trunk joint: the legs' up
+        ankles = pos[mapping[idx("left_ankle")]] + pos[mapping[idx("right_ankle")]]
+        up = local(root, 2.0 * pos[root] - ankles)
+    out[0] = _two_vector(np.array([0.0, 1.0, 0.0]), dirs[0], left, up)
+    owner[0] = root
+    for b, spec in enumerate(skeleton.SKELETON):
+        if b == 0:
+            continue
+        p = spec.parent
+        if b not in mapping:
+            out[b], owner[b] = out[p], owner[p]
+            continue
+        j = mapping[b]
+        owner[b] = j
+        relative = rm.quat_mul(rm.quat_conj(glob[owner[p]]), glob[j])  # (F, 4): file joint j in its driver's
+        guess = rm.quat_mul(rm.quat_conj(_mean_quat(relative)), out[p])  # mean local rotation: identity
+        bone = _pose_bone(joints, mapping, glob, pos, b, leg)
+        if bone is None:
+            out[b] = guess
+            continue
+        name = skeleton.BODY_NAMES[b]
+        side, _, part = name.partition("_")
+        hinge = None
+        if part in POSE_HINGES:
+            upper, middle, lower = (mapping.get(idx(f"{side}_{k}")) for k in POSE_HINGES[part][:3])
+            hinge_body = idx(f"{side}_{POSE_HINGES[part][3]}")
+            if None not in (upper, middle, lower):
+                a, c = pos[middle] - pos[upper], pos[lower] - pos[middle]
+                n = np.cross(a, c)
+                scale = np.sum(np.linalg.norm(a, axis=-1) * np.linalg.norm(c, axis=-1))
+                v = local(j, n)
+                if np.linalg.norm(v) > MIN_HINGE_BEND * scale:
+                    hinge = (axes[hinge_body], v)
+        if hinge is not None:
+            out[b] = _two_vector(dirs[b], hinge[0], bone, hinge[1])
+            continue
+        fixed = rm.quat_mul(_common.minimal_rotation(rm.quat_rotate(guess, dirs[b]), bone), guess)
+        q = rm.quat_mul(rm.quat_mul(rm.quat_conj(out[p])[None], relative), fixed[None])  # our local rotation
+        twist = rm.quat_twist_angle(q, dirs[b])
+        tau = -np.arctan2(np.sin(twist).mean(), np.cos(twist).mean())
+        out[b] = rm.quat_mul(fixed, rm.quat_from_axis_angle(dirs[b], tau))
+    return out
+
+
+def _pose_bone(joints, mapping, glob, pos, b, leg):
+    """Body ``b``'s bone in its file joint's local frame from the motion (mean over frames), or None (no
+    bone, or one shorter than 1 % of the leg: a joint at its child's place)."""
+    j = mapping[b]
+    child = {"spine3": "neck", "left_ankle": "left_toe", "right_ankle": "right_toe"}.get(skeleton.BODY_NAMES[b], "")
+    if child == "":
+        kids = skeleton.children(b)
+        child = skeleton.BODY_NAMES[kids[0]] if len(kids) == 1 else None
+    if child is not None and skeleton.body_index(child) in mapping:
+        bone = rm.quat_rotate_inv(glob[j], pos[mapping[skeleton.body_index(child)]] - pos[j]).mean(axis=0)
+    elif len(joints[j].children) == 1:
+        bone = joints[joints[j].children[0]].offset
+    elif joints[j].end_offset is not None:
+        bone = joints[j].end_offset
+    else:
+        return None
+    return bone if np.linalg.norm(bone) > 0.01 * leg else None
+
+
 def _file_axes(up, forward, frame) -> np.ndarray:
     """Rotation file axes -> ours before the motion is looked at: the given axes, else Y up (BVH's
     convention) and the rest pose's facing snapped to an axis across it."""
@@ -583,8 +721,19 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
             root_pos[:, k] = values[:, joints[0].channel_start + joints[0].channels.index(f"{axis}position")]
     del values
 
-    frame = _rest_frame(path, joints, rest, mapping)
-    corrections = rest_corrections(joints, rest, mapping, frame)
+    if rest_stands(rest, mapping):
+        alignment = "rest pose"
+        frame = _rest_frame(path, joints, rest, mapping)
+        corrections = rest_corrections(joints, rest, mapping, frame)
+    else:
+        alignment = "motion"
+        pos = {}
+        for i in sorted(needed):
+            p = joints[i].parent
+            pos[i] = root_pos if p < 0 else pos[p] + rm.quat_rotate(glob[p], joints[i].offset)
+        corrections = pose_corrections(joints, mapping, glob, pos, leg)
+        frame = rm.quat_mul(glob[0][0], corrections[0])  # the pelvis in the file's axes at frame 0
+        del pos
     try:
         to_ours = _file_axes(up_axis, forward_axis, frame)
     except ValueError as exc:
@@ -626,7 +775,8 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
         metadata={"file": path.name, "scale_m_per_unit": scale, "unit": unit_name, "rig": rig,
                   "joint_map": {skeleton.BODY_NAMES[b]: joints[mapping[b]].name for b in sorted(mapping)},
                   "up": axes["up"], "up_found_by": how["up"], "forward": axes["forward"],
-                  "forward_found_by": how["forward"], "foot_pitch_removed_deg": foot_pitch},
+                  "forward_found_by": how["forward"], "foot_pitch_removed_deg": foot_pitch,
+                  "rest_alignment": alignment},
     )
 
 
