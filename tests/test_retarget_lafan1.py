@@ -214,7 +214,7 @@ def lafan1_from_cmu(path, source):
             bone = rest[j] - rest[index[CMU_NAMES[role.replace("wrist", "elbow")]]]
         turn[role] = _axes(bone, _secondary(role, up, left))  # LAFAN1 local -> CMU local (world at rest)
     scale = CMU_UNIT / 0.01
-    for name, parent, role in LAFAN_JOINTS:
+    for _name, parent, role in LAFAN_JOINTS:
         if parent is not None:
             p = next(r for n, _, r in LAFAN_JOINTS if n == parent)
             offsets[role] = turn[p].inv().apply(rest[index[CMU_NAMES[role]]] - rest[index[CMU_NAMES[p]]]) * scale

@@ -505,8 +505,9 @@ def pose_corrections(joints, mapping, glob, pos, leg) -> np.ndarray:
     joint's local frame, becomes our T-pose bone direction: the segment lies along the actor's. The twist
     about it comes from the motion: thighs and shanks take the knee's hinge (the normal of the hip, knee and
     ankle joints' plane, bending forward; upper arms and forearms the elbow's), the pelvis its right hip ->
-    left hip line (our +Y) and its spine (root -> the first trunk joint away from it: our +Z), and every other body the twist that makes its mean local rotation
-    twist-free (a body without a bone: its mean local rotation the identity).
+    left hip line (our +Y) and its spine (root -> the first trunk joint away from it: our +Z), and every
+    other body the twist that makes its mean local rotation twist-free (a body without a bone: its mean
+    local rotation the identity).
 
     Args:
         glob: {file joint: global rotations (F, 4)} of the mapped joints and their ancestors.
