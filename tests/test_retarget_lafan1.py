@@ -33,7 +33,7 @@ import warnings
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation as R
-from test_retarget_acceptance import FILE_AXES, ROLES, leg_angles, motion_globals
+from test_retarget_acceptance import FILE_AXES, ROLES, foot_lows, leg_angles, motion_globals
 
 from shapeverse_warp.body import select, skeleton
 from shapeverse_warp.motion import load_motion
@@ -290,8 +290,37 @@ def _yaw_align(src, body):
     return {k: turn.apply(v) for k, v in src.items()}
 
 
-def measure(path, bodies, ground_contact="on"):
-    src = source_pose(path)
+def _runs(mask):
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def feet_measures(src, pos, joint_q, lows, scale, fps):
+    """Per side: the body's knee hinge angle at its lowest [deg]; per stance of the source (toe joint within
+    2 cm of its floor, ankle or toe joint lowest above theirs, and slower than 0.5 m/s, at least 3 frames) the
+    largest ground-plane distance of the toe joint from where the stance began, the body's and the source's
+    (scaled by the leg ratio) [m]; and the largest |height| of the body's lowest foot point on the frames where
+    the source's foot is on the ground (within 1 cm) [m]."""
+    out = {}
+    for side in ("left", "right"):
+        knee = skeleton.body_index(f"{side}_knee")
+        axis = skeleton.joint_axes()[knee]
+        hinge = np.degrees(2 * np.arctan2(np.sum(joint_q[:, knee, :3] * axis, -1), joint_q[:, knee, 3]))
+        joints = np.stack([src[f"{side}_ankle"][:, 2], src[f"{side}_toe"][:, 2]], -1)
+        height = (joints - joints.min(axis=0)).min(axis=-1)
+        toe_src, toe_body = src[f"{side}_toe"][:, :2], pos[f"{side}_toe"][:, :2]
+        speed = np.r_[0.0, np.linalg.norm(np.diff(toe_src, axis=0), axis=-1) * fps]
+        slides = [(float(np.linalg.norm(toe_body[a:b] - toe_body[a], axis=-1).max()),
+                   float(np.linalg.norm(toe_src[a:b] - toe_src[a], axis=-1).max() * scale))
+                  for a, b in _runs((height < 0.02) & (speed < 0.5)) if b - a >= 3]
+        ground = height < 0.01
+        out[side] = {"knee_min_deg": float(hinge.min()), "slides_m": slides,
+                     "on_ground_max_m": float(np.abs(lows[side][ground]).max()) if ground.any() else 0.0}
+    return out
+
+
+def measure(path, bodies, ground_contact="on", src=None):
+    src = source_pose(path) if src is None else src
     clip = load_motion(path, ground_contact=ground_contact)
     ref = ReferenceMotion(clip, bodies, "cpu")
     src_angles = leg_angles(src)
@@ -323,6 +352,8 @@ def measure(path, bodies, ground_contact="on"):
         src_mid = 0.5 * (aligned["left_hip"] + aligned["right_hip"])
         seg["trunk"] = _angle(pos["neck"] - mid_hips, aligned["neck"] - src_mid)
         row["segments"] = {k: float(v.mean()) for k, v in seg.items()}
+        row["feet"] = feet_measures(aligned, pos, out["joint_q"], foot_lows(bodies, i, out), float(ref.leg_scale[i]),
+                                    clip.fps)
         angles = leg_angles(pos)
         for key in src_angles:
             err = np.abs(angles[key] - src_angles[key])
@@ -352,3 +383,33 @@ def test_lafan1_conventions_upright_and_the_actors_joints(tmp_path, bodies, sour
         assert row["segments"]["trunk"] < 10.0, (who, row["segments"])
         for key in ("left_knee", "right_knee", "left_hip", "right_hip"):
             assert row[key][0] < 3.0, (who, key, row[key])
+
+
+def cmu_pose(path):
+    """Joint positions {role: (F, 3)} [m] in our axes of a CMU (MotionBuilder release) file."""
+    bvh = read_bvh(path)
+    _, pos = fk(bvh)
+    to_ours = FILE_AXES["y-up"].inv()
+    return {role: to_ours.apply(pos[bvh["names"].index(name)]) * CMU_UNIT for role, name in CMU_NAMES.items()}
+
+
+CLEANUP_CASES = sorted(SOURCES) + ["cmu_walk_original"]
+
+
+@pytest.mark.parametrize("source", CLEANUP_CASES)
+def test_cleanup_keeps_knees_forward_and_planted_feet_planted(tmp_path, bodies, source):
+    """With the default cleanup, on the five presets: no knee bent backwards (hinge never below -2°), a
+    planted toe slides at most 5 cm over a stance of the source's, and where the source's foot is on the
+    ground the body's foot is within 2.5 cm of it (measured: 2.2 cm at worst, 0.0-2.2 cm)."""
+    if source == "cmu_walk_original":
+        path, src = CMU_FILES["cmu_walk"], cmu_pose(CMU_FILES["cmu_walk"])
+    else:
+        path = SOURCES[source](tmp_path / f"{source}.bvh")
+        src = None
+    for row in measure(path, bodies, src=src):
+        for side, feet in row["feet"].items():
+            who = (source, row["body"], side)
+            assert feet["knee_min_deg"] >= -2.0, (who, feet["knee_min_deg"])
+            assert feet["slides_m"], who
+            assert max(body for body, _ in feet["slides_m"]) <= 0.05, (who, feet["slides_m"])
+            assert feet["on_ground_max_m"] <= 0.025, (who, feet["on_ground_max_m"])
