@@ -36,6 +36,7 @@ from scipy.spatial.transform import Rotation as R
 from test_retarget_acceptance import FILE_AXES, ROLES, foot_lows, leg_angles, motion_globals
 
 from shapeverse_warp.body import select, skeleton
+from shapeverse_warp.errors import MotionFormatError
 from shapeverse_warp.motion import load_motion
 from shapeverse_warp.motion.retarget import ReferenceMotion
 
@@ -413,3 +414,15 @@ def test_cleanup_keeps_knees_forward_and_planted_feet_planted(tmp_path, bodies, 
             assert feet["slides_m"], who
             assert max(body for body, _ in feet["slides_m"]) <= 0.05, (who, feet["slides_m"])
             assert feet["on_ground_max_m"] <= 0.025, (who, feet["on_ground_max_m"])
+
+
+def test_lafan1_hips_at_one_place_is_refused_naming_the_file(tmp_path):
+    path = SOURCES["gen_walk"](tmp_path / "hips.bvh")
+    text = path.read_text().split("\n")
+    for i, line in enumerate(text):  # both UpLeg OFFSETs set to zero: the hips coincide
+        if line.strip() in ("JOINT LeftUpLeg", "JOINT RightUpLeg"):
+            text[i + 2] = text[i + 2].split("OFFSET")[0] + "OFFSET 0.000000 0.000000 0.000000"
+    path.write_text("\n".join(text))
+    with pytest.raises(MotionFormatError, match=r"hips\.bvh: HIERARCHY: LeftUpLeg and RightUpLeg are at the same "
+                                                r"place in every frame"):
+        load_motion(path)

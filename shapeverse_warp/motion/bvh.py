@@ -498,7 +498,7 @@ def _mean_quat(q: np.ndarray) -> np.ndarray:
     return m / np.linalg.norm(m)
 
 
-def pose_corrections(joints, mapping, glob, pos, leg) -> np.ndarray:
+def pose_corrections(joints, mapping, glob, pos, leg, path="<bvh>") -> np.ndarray:
     """``E_b`` (B, 4) for rigs whose OFFSET pose is no pose (:func:`rest_stands` false), from the motion.
 
     Every mapped body's bone (joint -> mapped child, else its only child or End Site), seen in the file
@@ -513,6 +513,10 @@ def pose_corrections(joints, mapping, glob, pos, leg) -> np.ndarray:
         glob: {file joint: global rotations (F, 4)} of the mapped joints and their ancestors.
         pos: {file joint: positions (F, 3)} [file units], the same joints.
         leg: leg length [file units].
+        path: the file, named in errors.
+
+    Raises:
+        MotionFormatError: the hips coincide in every frame (left and right cannot be told apart).
     """
     idx = skeleton.body_index
     dirs = _nominal_bone_directions()
@@ -526,6 +530,10 @@ def pose_corrections(joints, mapping, glob, pos, leg) -> np.ndarray:
 
     root = mapping[0]
     left = local(root, pos[mapping[idx("left_hip")]] - pos[mapping[idx("right_hip")]])
+    if np.linalg.norm(left) < 1e-3 * leg * len(pos[root]):
+        raise _common.fail(path, "HIERARCHY", f"{joints[mapping[idx('left_hip')]].name} and "
+                                              f"{joints[mapping[idx('right_hip')]].name} are at the same place in "
+                                              "every frame: left and right cannot be told apart")
     up = None
     for name in ("spine1", "spine2", "spine3", "neck", "head"):  # the first trunk joint away from the root
         if idx(name) in mapping:
@@ -732,7 +740,7 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
         for i in sorted(needed):
             p = joints[i].parent
             pos[i] = root_pos if p < 0 else pos[p] + rm.quat_rotate(glob[p], joints[i].offset)
-        corrections = pose_corrections(joints, mapping, glob, pos, leg)
+        corrections = pose_corrections(joints, mapping, glob, pos, leg, path)
         frame = rm.quat_mul(glob[0][0], corrections[0])  # the pelvis in the file's axes at frame 0
         del pos
     try:
