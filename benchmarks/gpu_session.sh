@@ -180,13 +180,14 @@ if [[ $what == shape ]]; then
   # seconds of training per call (resumes across calls, same run directory); a policy every 200 iterations (to
   # follow the gait directions on the CPU afterwards, benchmarks/direction_history.py) comes back in tars of
   # at most 4 (a file of $OUT is at most 16 MiB). SHAPE_TAG names an ablation: its own run directory, with
-  # SHAPE_ARGS switching one part off (docs/TRAINING.md, Shape ablation).
+  # SHAPE_ARGS switching one part off (docs/TRAINING.md, Shape ablation). SHAPE_PHYSIOLOGY: the physiology
+  # group (default shape; stride: the stride pace, docs/PHYSIOLOGY.md §9).
   tag=${SHAPE_TAG:-range}
   dir=/tmp/shape_$tag
   # shellcheck disable=SC2086
   timeout 585 python benchmarks/time_to_quality.py --run-dir $dir --mark-s ${SHAPE_MARK:-150} \
     --max-wall-s ${SHAPE_WALL:-330} --until never --tag shape_$tag --snapshot-every 200 \
-    --export $dir/walk_shape.pt +experiment=range physiology=shape train.device=cuda:0 \
+    --export $dir/walk_shape.pt +experiment=range physiology=${SHAPE_PHYSIOLOGY:-shape} train.device=cuda:0 \
     train.init=${SHAPE_INIT:-scratch} ${SHAPE_ARGS:-} > "$out/shape_$tag.txt" 2>&1
   cp $dir/walk_shape.pt "$out/shape_$tag.pt" 2>/dev/null
   cp $dir/metrics.csv "$out/shape_${tag}_metrics.csv" 2>/dev/null

@@ -12,8 +12,9 @@ defaults:
   - train: default
   - export: default
   # How body shape acts on the walk (docs/PHYSIOLOGY.md): shape (the default: the muscle physiology with hips
-  # abducted by BMI, muscle quality, effort per metre), muscle (that of walk_population: `physiology=muscle`) or
-  # similar (the earlier, dynamically similar pipeline: `physiology=similar`).
+  # abducted by BMI, muscle quality, effort per metre), stride (shape with the stride pace and effort per
+  # second: `physiology=stride`), muscle (that of walk_population: `physiology=muscle`) or similar (the
+  # earlier, dynamically similar pipeline: `physiology=similar`).
   - physiology: shape
   - _self_
 

@@ -21,6 +21,10 @@ from shapeverse_warp.kernels.termination import capsule_lowest_z
 
 wp.set_module_options({"enable_backward": False})
 
+# The stride lift's grid of stride ratios: s = STRIDE_LIFT_START + k · STRIDE_LIFT_STEP, k = 0 … G − 1.
+STRIDE_LIFT_START = wp.constant(0.7)
+STRIDE_LIFT_STEP = wp.constant(0.1)
+
 
 @wp.func
 def clip_sample_point(t: float, fps: float, frame_count: int, loop: int) -> wp.vec3:
@@ -90,6 +94,65 @@ def sample_joint_rot(clip_joint_rot: wp.array3d(dtype=wp.quat), table: int, poin
     return q
 
 
+@wp.func
+def stride_scaled_rot(q: wp.quat, pivot: wp.quat, stride: float) -> wp.quat:
+    """A joint rotation with its excursion from ``pivot`` scaled by ``stride``: ``pivot · exp(s · log(pivot⁻¹
+    q))`` (the stride pace, :mod:`shapeverse_warp.motion.stride`)."""
+    return pivot * km.quat_from_rotvec(stride * km.quat_to_rotvec(km.quat_conj(pivot) * q))
+
+
+@wp.func
+def stride_scaled_root(root: wp.vec3, t: float, progress: float, stride: float, velocity: wp.vec3) -> wp.vec3:
+    """A root position of a straight clip at clip time ``t`` with its ground-plane sway scaled by ``stride`` and
+    its drift set by ``progress`` (the clip seconds covered at full stride): ``s (r − v̄ t) + v̄ P`` in x and y,
+    z as sampled."""
+    sway = root - velocity * t
+    return wp.vec3(stride * sway[0] + velocity[0] * progress, stride * sway[1] + velocity[1] * progress, root[2])
+
+
+@wp.func
+def sample_stride_lift(stride_lift: wp.array4d(dtype=float), c: int, i: int, point: wp.vec3, frame_count: int,
+                       stride: float) -> float:
+    """Root lift [m] of clip ``c`` and body ``i`` at a sample point and stride ratio: bilinear in the frame and
+    in the stride grid (``STRIDE_LIFT_START`` + k ``STRIDE_LIFT_STEP``, clamped to its ends); 0 when the
+    table is not set (shape (·, ·, ·, 1))."""
+    grid = stride_lift.shape[3]
+    if grid < 2:
+        return 0.0
+    i0 = int(point[0])
+    i1 = wp.min(i0 + 1, frame_count - 1)
+    w = point[1]
+    u = wp.clamp((stride - STRIDE_LIFT_START) / STRIDE_LIFT_STEP, 0.0, float(grid - 1))
+    g0 = wp.min(int(wp.floor(u)), grid - 2)
+    v = u - float(g0)
+    lo = stride_lift[c, i, i0, g0] * (1.0 - w) + stride_lift[c, i, i1, g0] * w
+    hi = stride_lift[c, i, i0, g0 + 1] * (1.0 - w) + stride_lift[c, i, i1, g0 + 1] * w
+    return lo * (1.0 - v) + hi * v
+
+
+@wp.kernel
+def lowest_point_kernel(
+    # Model:
+    capsule_center: wp.array2d(dtype=wp.vec3),
+    capsule_axis: wp.array2d(dtype=wp.vec3),
+    capsule_half_length: wp.array2d(dtype=float),
+    capsule_radius: wp.array2d(dtype=float),
+    # State in:
+    body_pos: wp.array2d(dtype=wp.vec3),
+    body_quat: wp.array2d(dtype=wp.quat),
+    # Out:
+    lowest_out: wp.array(dtype=float),
+):
+    """One thread per env: the lowest z [m] of its character's capsules (body ``env % body_total``)."""
+    e = wp.tid()
+    i = e % capsule_center.shape[0]
+    lowest = wp.float32(1.0e30)
+    for b in range(body_pos.shape[1]):
+        lowest = wp.min(lowest, capsule_lowest_z(body_pos[e, b], body_quat[e, b], capsule_center[i, b],
+                                                 capsule_axis[i, b], capsule_half_length[i, b], capsule_radius[i, b]))
+    lowest_out[e] = lowest
+
+
 @wp.kernel
 def root_height_offset_kernel(
     # Model:
@@ -143,10 +206,15 @@ def evaluate_reference_kernel(
     table_index: wp.array2d(dtype=int),
     clip_joint_rot: wp.array3d(dtype=wp.quat),
     clip_root_pos: wp.array2d(dtype=wp.vec3),
+    stride_pivot: wp.array2d(dtype=wp.quat),
+    stride_velocity: wp.array(dtype=wp.vec3),
+    stride_lift: wp.array4d(dtype=float),
     # State in:
     times: wp.array(dtype=float),
     env_clip: wp.array(dtype=int),
     env_mask: wp.array(dtype=int),
+    stride: wp.array(dtype=float),
+    progress: wp.array(dtype=float),
     # Out:
     body_pos_out: wp.array2d(dtype=wp.vec3),
     body_quat_out: wp.array2d(dtype=wp.quat),
@@ -160,7 +228,11 @@ def evaluate_reference_kernel(
     (T, F, ·) padded to the longest clip, clip ``c`` using its first ``clip_frames[c]`` frames: one table per
     clip, or one per clip and body after the ground-contact cleanup; root at ``leg_scale[c, i] * table root +
     root_height_offset[c, i]`` up). With a non-empty ``env_mask`` only envs whose entry is nonzero are
-    written; the others keep their previous values."""
+    written; the others keep their previous values. With a non-empty ``stride`` (the stride pace) each joint's
+    excursion from its pivot ``stride_pivot[table, b]`` is scaled by ``stride[e]`` and the root sways by it
+    and drifts with ``progress[e]`` at the table's mean velocity ``stride_velocity[table]``
+    (:func:`stride_scaled_rot`, :func:`stride_scaled_root`), the root raised by ``stride_lift[c, i, frame,
+    s]`` (:func:`sample_stride_lift`) so the lowest point stays where the clip has it."""
     e = wp.tid()
     if env_mask.shape[0] > 0:
         if env_mask[e] == 0:
@@ -191,16 +263,35 @@ def evaluate_reference_kernel(
     s_lo = clip_sample_point(t_lo, fps, frame_count, loop)
     s_hi = clip_sample_point(t_hi, fps, frame_count, loop)
     scale = leg_scale[c, i]
-    root = (sample_root_pos(clip_root_pos, table, frame_count, s, cycle_yaw) * scale
-            + wp.vec3(0.0, 0.0, root_height_offset[c, i]))
-    root_vel = (sample_root_pos(clip_root_pos, table, frame_count, s_hi, cycle_yaw)
-                - sample_root_pos(clip_root_pos, table, frame_count, s_lo, cycle_yaw)) * (scale * inv_dt)
+    root_mid = sample_root_pos(clip_root_pos, table, frame_count, s, cycle_yaw)
+    root_lo = sample_root_pos(clip_root_pos, table, frame_count, s_lo, cycle_yaw)
+    root_hi = sample_root_pos(clip_root_pos, table, frame_count, s_hi, cycle_yaw)
+    paced = stride.shape[0] > 0
+    step = wp.float32(1.0)
+    if paced:
+        step = stride[e]
+        prog = progress[e]
+        v_mean = stride_velocity[table]
+        root_mid = stride_scaled_root(root_mid, t, prog, step, v_mean)
+        root_lo = stride_scaled_root(root_lo, t_lo, prog - step * (t - t_lo), step, v_mean)
+        root_hi = stride_scaled_root(root_hi, t_hi, prog + step * (t_hi - t), step, v_mean)
+        up = wp.vec3(0.0, 0.0, 1.0 / scale)  # the lift is in metres, the root in clip units until scaled
+        root_mid = root_mid + up * sample_stride_lift(stride_lift, c, i, s, frame_count, step)
+        root_lo = root_lo + up * sample_stride_lift(stride_lift, c, i, s_lo, frame_count, step)
+        root_hi = root_hi + up * sample_stride_lift(stride_lift, c, i, s_hi, frame_count, step)
+    root = root_mid * scale + wp.vec3(0.0, 0.0, root_height_offset[c, i])
+    root_vel = (root_hi - root_lo) * (scale * inv_dt)
     for b in range(body_count):
         q = sample_joint_rot(clip_joint_rot, table, s, b, cycle_yaw)
+        if paced:
+            q = stride_scaled_rot(q, stride_pivot[table, b], step)
         rel = wp.vec3(0.0, 0.0, 0.0)
         if dt > 0.0:
             q_lo = sample_joint_rot(clip_joint_rot, table, s_lo, b, cycle_yaw)
             q_hi = sample_joint_rot(clip_joint_rot, table, s_hi, b, cycle_yaw)
+            if paced:
+                q_lo = stride_scaled_rot(q_lo, stride_pivot[table, b], step)
+                q_hi = stride_scaled_rot(q_hi, stride_pivot[table, b], step)
             rel = km.angular_velocity(q_lo, q_hi, dt)
         p = parents[b]
         if p < 0:

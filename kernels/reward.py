@@ -51,7 +51,8 @@ class RewardModel:
         lateral_freedom: lateral freedom per unit θ [m].
         timing_scale: scale of the timing term (dimensionless, on (ρ − 1)²).
         effort_per_metre: 0: the effort of this frame (per second); 1: per metre travelled, the effort divided by
-            the clip rate ρ (the distance a body on its reference covers per second, in units of the clip's).
+            ρ·s, clip rate times stride ratio (the distance a body on its reference covers per second, in units
+            of the clip's; s = 1 unless the stride pace).
         timing_theta: 0: the timing term's scale as given; 1: scaled by (1 − θ), so an env that is paid for its
             effort may also choose its pace.
         subtree_mass: m_J, mass carried by each joint [kg], (N or 1, B).
@@ -184,6 +185,7 @@ def reward_kernel(
     # State in:
     theta: wp.array(dtype=float),
     rate: wp.array(dtype=float),
+    stride: wp.array(dtype=float),
     body_pos: wp.array2d(dtype=wp.vec3),
     body_quat: wp.array2d(dtype=wp.quat),
     body_ang_vel: wp.array2d(dtype=wp.vec3),
@@ -217,7 +219,7 @@ def reward_kernel(
     * energy, ``effort_mode`` 0 (``similar``, the paper's form): R_e = exp(-energy_k Σ_J ‖m_J τ_J‖²);
       ``effort_mode`` 1 (``effort``): R_e = exp(-effort_k Σ_J w_J ‖τ_J / τ_max,J‖² / Σ_J w_J), the torque as
       a fraction of what the joint can exert, per-joint weights ``joint_weight`` (B,); J over actuated joints;
-      with ``effort_per_metre`` the mean is divided by max(ρ, 0.1): effort per metre travelled;
+      with ``effort_per_metre`` the mean is divided by max(ρ·s, 0.1) (s: ``stride``): effort per metre travelled;
     * total R = (1 − θ) R_i + θ R_e, θ the env's ``theta`` this episode.
     """
     env = wp.tid()
@@ -242,7 +244,7 @@ def reward_kernel(
     if model.effort_mode != 0:
         mean_effort = effort / wp.max(weight_sum, 1.0e-9)
         if model.effort_per_metre != 0:
-            mean_effort = mean_effort / wp.max(rate[env], 0.1)
+            mean_effort = mean_effort / wp.max(rate[env] * stride[env], 0.1)
         r_energy = wp.exp(-model.effort_k * mean_effort)
     total = (1.0 - th) * r_imitation + th * r_energy
     terms_out[env, TERM_POSE] = r_pose

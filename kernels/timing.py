@@ -79,3 +79,50 @@ def scale_reference_velocity_kernel(
     body_lin_vel_out[env, b] = r * body_lin_vel_out[env, b]
     body_ang_vel_out[env, b] = r * body_ang_vel_out[env, b]
     joint_ang_vel_out[env, b] = r * joint_ang_vel_out[env, b]
+
+
+@wp.kernel
+def stride_from_rate_kernel(
+    # Model:
+    exponent: float,
+    # State in:
+    rate: wp.array(dtype=float),
+    # Out:
+    stride_out: wp.array(dtype=float),
+):
+    """The stride pace's stride ratio of each env: s = ρ^κ (κ = e / (1 − e), e the step-length exponent)."""
+    env = wp.tid()
+    stride_out[env] = wp.pow(wp.max(rate[env], 1.0e-6), exponent)
+
+
+@wp.kernel
+def offset_progress_kernel(
+    # Model:
+    offset: float,
+    # State in:
+    rate: wp.array(dtype=float),
+    stride: wp.array(dtype=float),
+    progress_in: wp.array(dtype=float),
+    # Out:
+    progress_out: wp.array(dtype=float),
+):
+    """progress_out = progress_in + ρ · s · offset: the clip seconds at full stride covered after ``offset``
+    [s] of real time (``offset = frame_dt`` advances one frame)."""
+    env = wp.tid()
+    progress_out[env] = progress_in[env] + rate[env] * stride[env] * offset
+
+
+@wp.kernel
+def reset_progress_kernel(
+    # State in:
+    done: wp.array(dtype=int),
+    ref_time: wp.array(dtype=float),
+    # Out:
+    stride_out: wp.array(dtype=float),
+    progress_out: wp.array(dtype=float),
+):
+    """Envs that reset start at full stride (ρ = 1, s = 1), their progress at their clip time."""
+    env = wp.tid()
+    if done[env] != 0:
+        stride_out[env] = 1.0
+        progress_out[env] = ref_time[env]

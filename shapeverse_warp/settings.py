@@ -245,6 +245,13 @@ class EnvConfig:
             ``similar``: every body plays the clip at its own rate (ρ = 1).
         rate_range: [ρ_min, ρ_max] of the ``free`` timing.
         rate_scale: ρ per unit action.
+        pace: how the reference follows ρ (``free`` timing). ``time_warp``: the clip is played at rate ρ, its
+            joint angles and step length unchanged (speed ρ times the clip's). ``stride``: ρ is the cadence
+            ratio and the stride shortens with it, s = ρ^(e/(1−e)): each joint's excursion and the root's sway
+            scale by s (knees toward straight), speed ρ·s times the clip's (:mod:`shapeverse_warp.motion.stride`;
+            straight looping clips only).
+        step_length_exponent: e of step length ∝ speed^e under the ``stride`` pace (0.42: Kuo 2001, from
+            Grieve's preferred speed–step length data).
     """
 
     num_envs: int = 8
@@ -263,6 +270,8 @@ class EnvConfig:
     timing: str = "free"
     rate_range: tuple = (0.7, 1.15)
     rate_scale: float = 0.3
+    pace: str = "time_warp"
+    step_length_exponent: float = 0.42
 
 
 @dataclass

@@ -255,9 +255,10 @@ def future_frames(name, value):
 
 
 def timing(env_cfg):
-    """The free timing's settings of an EnvConfig (``env.timing``, ``env.rate_range``, ``env.rate_scale``): the
-    rules of :data:`RULES`, so 0 < ρ_min ≤ 1 ≤ ρ_max ≤ 3 (ρ = 1, the clip's own rate, must be reachable)."""
-    for key in ("timing", "rate_range", "rate_scale"):
+    """The free timing's settings of an EnvConfig (``env.timing``, ``env.rate_range``, ``env.rate_scale``,
+    ``env.pace``, ``env.step_length_exponent``): the rules of :data:`RULES`, so 0 < ρ_min ≤ 1 ≤ ρ_max ≤ 3
+    (ρ = 1, the clip's own rate, must be reachable)."""
+    for key in ("timing", "rate_range", "rate_scale", "pace", "step_length_exponent"):
         check_field("env", key, getattr(env_cfg, key))
 
 
@@ -346,7 +347,8 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "tracking_threshold": positive(100.0), "velocity_bound": positive(1e6), "random_start": boolean,
         "seed": integer(0, SEED_MAX), "use_graph": boolean, "observe_theta": boolean,
         "future_frames": future_frames, "timing": choice("free", "similar"), "rate_range": _rate_range,
-        "rate_scale": number(0.0, 3.0, low_open=True),
+        "rate_scale": number(0.0, 3.0, low_open=True), "pace": choice("time_warp", "stride"),
+        "step_length_exponent": number(0.0, 0.9),
     },
     "ppo": {
         "num_steps_per_env": integer(1, 100_000), "num_learning_epochs": integer(1, 1000),

@@ -67,13 +67,14 @@ def _poison(shape, dtype=float):
 
 def _launch_reward(dim, weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, end_effectors,
                    effort_mode, effort_k, torque_limit, joint_weight, feet_mode, lateral_freedom, timing_scale, rate,
-                   state, outputs, effort_per_metre=False, timing_theta=False):
+                   state, outputs, effort_per_metre=False, timing_theta=False, stride=None):
     """``reward_kernel`` with its ``RewardModel`` built from the named parameters; ``state``: the character
     and reference arrays of its State-in group, in order."""
     model = krew.reward_model(weights, scales, energy_k, effort_mode, effort_k, feet_mode, lateral_freedom,
                               timing_scale, subtree_mass, body_mass, body_com, end_effectors, torque_limit,
                               joint_weight, effort_per_metre=effort_per_metre, timing_theta=timing_theta)
-    wp.launch(krew.reward_kernel, dim=dim, inputs=[model, theta, rate, *state], outputs=outputs)
+    stride = wp.array(np.ones(rate.shape[0], f32), dtype=float) if stride is None else stride
+    wp.launch(krew.reward_kernel, dim=dim, inputs=[model, theta, rate, stride, *state], outputs=outputs)
 
 
 def _random_state(rng, env_count):
@@ -213,6 +214,8 @@ def _physiology_inputs(rng, env_count, mode):
             "joint_weight": rng.uniform(0.1, 1.0, size=B), "feet_mode": int(on), "lateral_freedom": 0.08,
             "timing_scale": 4.7 if on else 0.0,
             "rate": rng.uniform(0.75, 1.15, size=env_count) if on else np.ones(env_count),
+            # The stride pace's stride ratio (per metre: effort / (ρ s)).
+            "stride": rng.uniform(0.8, 1.1, size=env_count) if mode == "shape" else np.ones(env_count),
             "effort_per_metre": mode == "shape", "timing_theta": mode == "shape"}
 
 
@@ -233,7 +236,7 @@ def test_reward_kernel_matches_twin(device, rng, mode):
         [_v3(s["body_pos"]), _q(s["body_quat"]), _v3(s["body_ang_vel"]),
          _q(s["local_q"]), _v3(s["local_ang_vel"]), _v3(s["torque"]), _v3(s["ref_body_pos"]), _q(s["ref_body_quat"]),
          _v3(s["ref_body_ang_vel"]), _q(s["ref_local_q"]), _v3(s["ref_local_ang_vel"])], outputs=[terms, reward],
-        effort_per_metre=p["effort_per_metre"], timing_theta=p["timing_theta"])
+        effort_per_metre=p["effort_per_metre"], timing_theta=p["timing_theta"], stride=_f(p["stride"]))
     want_terms, want_reward = rrew.reward(**m, **{k: s[k] for k in (
         "body_pos", "body_quat", "body_ang_vel", "local_q", "local_ang_vel", "torque", "ref_body_pos",
         "ref_body_quat", "ref_body_ang_vel", "ref_local_q", "ref_local_ang_vel")}, physiology=p)
@@ -246,7 +249,7 @@ def test_reward_kernel_matches_twin(device, rng, mode):
             "body_pos", "body_quat", "body_ang_vel", "local_q", "local_ang_vel", "torque", "ref_body_pos",
             "ref_body_quat", "ref_body_ang_vel", "ref_local_q", "ref_local_ang_vel")},
             physiology={**p, "effort_per_metre": False, "timing_theta": False})
-        # Per metre: effort / ρ (ρ ≠ 1 everywhere here), and a timing cost relaxed by 1 − θ (θ > 0 here).
+        # Per metre: effort / (ρ s) (ρ s ≠ 1 everywhere here), and a timing cost relaxed by 1 − θ (θ > 0 here).
         assert (np.abs(muscle[:, 5] - want_terms[:, 5]) > 1e-4).all()
         assert (want_terms[:, 8] >= muscle[:, 8]).all() and (want_terms[:, 8] > muscle[:, 8] + 1e-5).any()
     if mode == "muscle":

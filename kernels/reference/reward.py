@@ -20,10 +20,11 @@ def reward(weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, 
 
     Columns: pose, velocity, end_effector, com, imitation, energy, theta, total, timing. ``physiology``: a dict
     with effort_mode, effort_k, torque_limit (N or 1, B), joint_weight (B,), feet_mode, lateral_freedom,
-    timing_scale, rate (N,), effort_per_metre, timing_theta (default: the ``similar`` forms, rate 1).
+    timing_scale, rate (N,), stride (N,), effort_per_metre, timing_theta (default: the ``similar`` forms, rate
+    and stride 1).
     """
     p = {"effort_mode": 0, "effort_k": 0.0, "torque_limit": None, "joint_weight": None, "feet_mode": 0,
-         "lateral_freedom": 0.0, "timing_scale": 0.0, "rate": None, "effort_per_metre": False,
+         "lateral_freedom": 0.0, "timing_scale": 0.0, "rate": None, "stride": None, "effort_per_metre": False,
          "timing_theta": False}
     p.update(physiology or {})
     body_pos = np.asarray(body_pos, dtype=np.float64)
@@ -73,7 +74,8 @@ def reward(weights, scales, energy_k, theta, subtree_mass, body_mass, body_com, 
         weight_sum = np.sum(np.where(active, weight[None, 1:], 0.0), axis=1)
         mean_effort = effort / np.maximum(weight_sum, 1e-9)
         if p["effort_per_metre"]:
-            mean_effort = mean_effort / np.maximum(rate, 0.1)
+            stride = np.ones(env_count) if p["stride"] is None else np.asarray(p["stride"], dtype=np.float64)
+            mean_effort = mean_effort / np.maximum(rate * stride, 0.1)
         r_energy = np.exp(-p["effort_k"] * mean_effort)
     total = (1.0 - th) * r_imitation + th * r_energy
     terms = np.stack([r_pose, r_vel, r_ee, r_com, r_imitation, r_energy, th, total, r_timing], axis=1)

@@ -25,3 +25,20 @@ def scale_reference_velocity(rate, mask, body_lin_vel, body_ang_vel, joint_ang_v
     """Twin of ``scale_reference_velocity_kernel``: returns the three velocity arrays (N, B, 3)."""
     factor = np.where(np.asarray(mask) != 0, np.asarray(rate, dtype=np.float64), 1.0)[:, None, None]
     return tuple(factor * np.asarray(v, dtype=np.float64) for v in (body_lin_vel, body_ang_vel, joint_ang_vel))
+
+
+def stride_from_rate(exponent, rate):
+    """Twin of ``stride_from_rate_kernel``."""
+    return np.power(np.maximum(np.asarray(rate, dtype=np.float64), 1e-6), exponent)
+
+
+def offset_progress(offset, rate, stride, progress_in):
+    """Twin of ``offset_progress_kernel``."""
+    return np.asarray(progress_in, dtype=np.float64) + np.asarray(rate) * np.asarray(stride) * offset
+
+
+def reset_progress(done, ref_time, stride, progress):
+    """Twin of ``reset_progress_kernel``: returns (stride, progress)."""
+    done = np.asarray(done) != 0
+    return (np.where(done, 1.0, np.asarray(stride, dtype=np.float64)),
+            np.where(done, np.asarray(ref_time, dtype=np.float64), np.asarray(progress, dtype=np.float64)))

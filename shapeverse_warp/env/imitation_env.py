@@ -41,6 +41,7 @@ from shapeverse_warp.kernels import timing as ktiming
 from shapeverse_warp.motion.clip import MotionClip
 from shapeverse_warp.motion.library import MotionLibrary
 from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState
+from shapeverse_warp.motion.stride import stride_exponent
 from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, SimConfig
 from shapeverse_warp.sim.graph import FrameGraph
 from shapeverse_warp.sim.world import CharacterWorlds
@@ -120,6 +121,9 @@ class ImitationEnv:
         self.frame_dt = self.sim.frame_dt
         types = self.sim.joint_types_np
         self.free_timing = env_cfg.timing == "free"
+        # The stride pace (``env.pace: stride``): the reference's stride follows ρ too (motion/stride.py).
+        self.stride_pace = self.free_timing and env_cfg.pace == "stride"
+        self._stride_exponent = stride_exponent(env_cfg.step_length_exponent)
         self._setup_actions(types, control_cfg)
         body_count = skeleton.BODY_COUNT
         self.future_frames = tuple(int(k) for k in env_cfg.future_frames)
@@ -143,6 +147,11 @@ class ImitationEnv:
         self.episode_length = wp.zeros(n, dtype=int, device=dev)
         self.step_counter = wp.zeros(1, dtype=int, device=dev)
         self.rate = wp.ones(n, dtype=float, device=dev)  # clip rate ρ per env (1 unless the timing is free)
+        # Stride ratio s per env and progress P (clip seconds at full stride, dP/dt = ρ s): the stride pace.
+        self.stride = wp.ones(n, dtype=float, device=dev)
+        self.ref_progress = wp.zeros(n, dtype=float, device=dev)
+        self._next_progress = wp.zeros(n, dtype=float, device=dev)
+        self._future_progress = wp.zeros(n, dtype=float, device=dev)
         self.all_envs = wp.ones(n, dtype=int, device=dev)
         self.start_phase = wp.zeros(n, dtype=float, device=dev)
         self.env_clip = wp.zeros(n, dtype=int, device=dev)  # the clip each env tracks this episode
@@ -203,6 +212,8 @@ class ImitationEnv:
         self.bodies = bodies
         self.library = MotionLibrary(self.clips, bodies, weights=self.clip_weights, device=self.wp_device,
                                      joint_types=self.sim.joint_types_np)
+        if self.stride_pace:
+            self.library.enable_stride_pace()
         theta = theta_of(bodies.betas, self.base_betas, self.reward_cfg, relative_strength(bodies, self.base_body))
         self.reward.set_bodies(bodies, theta, self.sim.body_mass, self.sim.body_com)
         self.observation.set_bodies(bodies, self.shape_mean, self.shape_std)
@@ -285,14 +296,24 @@ class ImitationEnv:
         ``MotionLibrary.evaluate`` does for any clip time."""
         wp.launch(ktiming.offset_time_kernel, dim=self.num_envs, inputs=[self.frame_dt, self.rate, self.ref_time],
                   outputs=[self._next_time], device=self.wp_device)
-        self.library.evaluate(self._next_time, self.ref_next, mask, self.env_clip)
-        self._scale_velocities(self.ref_next, mask)
+        self._evaluate_at(self._next_time, self._next_progress, self.frame_dt, self.ref_next, mask)
         for k, ref in zip(self.future_frames, self.ref_future, strict=True):
             wp.launch(ktiming.offset_time_kernel, dim=self.num_envs,
                       inputs=[k * self.frame_dt, self.rate, self.ref_time], outputs=[self._future_time],
                       device=self.wp_device)
-            self.library.evaluate(self._future_time, ref, mask, self.env_clip)
-            self._scale_velocities(ref, mask)
+            self._evaluate_at(self._future_time, self._future_progress, k * self.frame_dt, ref, mask)
+
+    def _evaluate_at(self, times, progress, offset, ref, mask):
+        """The reference at clip times ``times`` (``offset`` [s] of real time after now) into ``ref``; under
+        the stride pace at the stride and progress reached then (``progress``: scratch)."""
+        if self.stride_pace:
+            wp.launch(ktiming.offset_progress_kernel, dim=self.num_envs,
+                      inputs=[offset, self.rate, self.stride, self.ref_progress], outputs=[progress],
+                      device=self.wp_device)
+            self.library.evaluate(times, ref, mask, self.env_clip, self.stride, progress)
+        else:
+            self.library.evaluate(times, ref, mask, self.env_clip)
+        self._scale_velocities(ref, mask)
 
     def _scale_velocities(self, ref, mask):
         """Reference velocities at the env's clip rate (free timing only; ρ = 1 otherwise)."""
@@ -312,8 +333,13 @@ class ImitationEnv:
                   device=self.wp_device)
         wp.launch(kreset.reset_rate_kernel, dim=self.num_envs, inputs=[mask], outputs=[self.rate],
                   device=self.wp_device)
+        wp.launch(ktiming.reset_progress_kernel, dim=self.num_envs, inputs=[mask, self.ref_time],
+                  outputs=[self.stride, self.ref_progress], device=self.wp_device)
         self.reward.reset(mask, self.cfg.seed, self.step_counter)
-        self.library.evaluate(self.ref_time, self.ref_now, mask, self.env_clip)  # only the reset envs
+        if self.stride_pace:  # only the reset envs (s = 1 there)
+            self.library.evaluate(self.ref_time, self.ref_now, mask, self.env_clip, self.stride, self.ref_progress)
+        else:
+            self.library.evaluate(self.ref_time, self.ref_now, mask, self.env_clip)
         wp.launch(kreset.root_from_reference_kernel, dim=self.num_envs,
                   inputs=[self.ref_now.body_pos, self.ref_now.body_lin_vel],
                   outputs=[self._root_pos, self._root_vel], device=self.wp_device)
@@ -333,6 +359,9 @@ class ImitationEnv:
                       inputs=[self.num_actions - 1, float(self.cfg.rate_scale), float(self.cfg.rate_range[0]),
                               float(self.cfg.rate_range[1]), self.action_clip, self.actions],
                       outputs=[self.rate], device=dev)
+            if self.stride_pace:
+                wp.launch(ktiming.stride_from_rate_kernel, dim=n, inputs=[self._stride_exponent, self.rate],
+                          outputs=[self.stride], device=dev)
             self._evaluate_next()
         # PD targets: the reference at the frame being stepped to, ``ref_next`` (every reset, step and
         # state load ends with it evaluated at clip time + ρ·dt; with free timing it was just re-evaluated at
@@ -340,11 +369,16 @@ class ImitationEnv:
         self.sim.set_reference(self.control, self.ref_next)
         self.sim.step(self.state, self.state_next, self.control)
         self.state.assign(self.state_next)
+        if self.stride_pace:
+            wp.launch(ktiming.offset_progress_kernel, dim=n,
+                      inputs=[self.frame_dt, self.rate, self.stride, self.ref_progress], outputs=[self.ref_progress],
+                      device=dev)
         wp.launch(ktiming.advance_time_kernel, dim=n, inputs=[self.frame_dt, self.rate, self.ref_time],
                   outputs=[self.ref_time, self.episode_length], device=dev)
         self.sim.read_state(self.state, self.character)
         ref = self.ref_next  # evaluated at the new time
-        self.reward.launch(self.rate, self.character, self.control.torque, ref, self.reward_terms, self.rewards)
+        self.reward.launch(self.rate, self.stride, self.character, self.control.torque, ref, self.reward_terms,
+                           self.rewards)
         self.termination.launch(self.character, ref, self.episode_length, self.done, self.time_out, self.cause)
         for dst, src in self._final_copies:
             wp.copy(dst, src)
@@ -446,6 +480,8 @@ class ImitationEnv:
             "step_counter": self.step_counter.numpy().copy(),
             "theta": self.reward.theta.numpy().copy(),
             "rate": self.rate.numpy().copy(),
+            "stride": self.stride.numpy().copy(),
+            "ref_progress": self.ref_progress.numpy().copy(),
             "env_clip": self.env_clip.numpy().copy(),
         }
 
@@ -461,6 +497,9 @@ class ImitationEnv:
             self.reward.theta.assign(state["theta"])
         if "rate" in state:
             self.rate.assign(state["rate"])
+        # An older state has no stride pace: full stride, progress = clip time.
+        self.stride.assign(state.get("stride", np.ones(self.num_envs, dtype=np.float32)))
+        self.ref_progress.assign(state.get("ref_progress", state["ref_time"]))
         clip = np.asarray(state.get("env_clip", np.zeros(self.num_envs)), dtype=np.int32)
         if clip.shape != (self.num_envs,) or clip.min() < 0 or clip.max() >= self.library.count:
             raise ValueError(f"env state: clip indices {np.unique(clip)} do not fit this env's "

@@ -102,13 +102,14 @@ class Reward:
                   inputs=[int(seed), self.theta_probability, self.shape_theta, mask, step_counter],
                   outputs=[self.theta], device=self.device)
 
-    def launch(self, rate: wp.array, character, torque: wp.array, reference, terms_out: wp.array,
+    def launch(self, rate: wp.array, stride: wp.array, character, torque: wp.array, reference, terms_out: wp.array,
                reward_out: wp.array) -> None:
         """Every term of every env into ``terms_out`` (N, len(REWARD_TERMS)) and the total into ``reward_out``
         (N,). ``character``: the ``CharacterState`` reached; ``torque`` [N m] (N, B); ``reference``: the
-        ``ReferenceState`` at the same clip time; ``rate``: each env's clip rate this frame."""
+        ``ReferenceState`` at the same clip time; ``rate``: each env's clip rate this frame; ``stride``: its
+        stride ratio (1 unless the stride pace), so the reference covers ρ·s of the clip's distance per second."""
         wp.launch(kreward.reward_kernel, dim=self.env_count,
-                  inputs=[self.model, self.theta, rate, character.body_pos, character.body_quat,
+                  inputs=[self.model, self.theta, rate, stride, character.body_pos, character.body_quat,
                           character.body_ang_vel, character.local_q, character.local_ang_vel, torque,
                           reference.body_pos, reference.body_quat, reference.body_ang_vel, reference.joint_q,
                           reference.joint_ang_vel],

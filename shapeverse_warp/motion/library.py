@@ -122,11 +122,24 @@ class MotionLibrary:
         return ReferenceState.allocate(env_count, self.device)
 
     def evaluate(self, times: wp.array, out: ReferenceState, env_mask: wp.array | None = None,
-                 env_clip: wp.array | None = None) -> None:
+                 env_clip: wp.array | None = None, stride: wp.array | None = None,
+                 progress: wp.array | None = None) -> None:
         """Reference state of every env at its clip time ``times`` [s] in its clip ``env_clip`` (int,
         (env_count,); None: clip 0), written into ``out``; ``env_mask`` as for
-        :meth:`ReferenceMotion.evaluate`. One launch, no host synchronisation (graph-capturable)."""
-        launch_evaluate(self._arrays, times, out, env_clip, env_mask)
+        :meth:`ReferenceMotion.evaluate`; ``stride`` and ``progress`` (per env) give the stride pace
+        (:mod:`.stride`). One launch, no host synchronisation (graph-capturable)."""
+        launch_evaluate(self._arrays, times, out, env_clip, env_mask, stride, progress)
+
+    def enable_stride_pace(self) -> None:
+        """Prepares the stride pace (:mod:`.stride`): refuses a clip that does not loop or turns, then sets each
+        clip's root lift per body and frame (:meth:`ReferenceMotion.set_stride_lift`)."""
+        from shapeverse_warp.motion.stride import check_straight
+
+        for ref in self.references:
+            check_straight(ref.clip.name, ref.clip.loop, ref.cycle_yaw)
+        for ref in self.references:
+            ref.set_stride_lift()
+        self._arrays = self._stack() if len(self.references) > 1 else self.references[0]._launch_arrays
 
     def _stack(self) -> ClipArrays:
         """Every clip's tables in one array padded (last frame repeated) to the longest clip."""
@@ -155,4 +168,18 @@ class MotionLibrary:
                                  dtype=int, device=d),
             joint_rot=wp.array(np.concatenate([pad(x) for x in rots]), dtype=wp.quat, device=d),
             root_pos=wp.array(np.concatenate([pad(x) for x in roots]), dtype=wp.vec3, device=d),
+            # Per reference, before padding: a padded table's repeated frames would bias its mean.
+            stride_pivot=wp.array(np.concatenate([r._stride_pivot.numpy() for r in refs]), dtype=wp.quat, device=d),
+            stride_velocity=wp.array(np.concatenate([r._stride_velocity.numpy() for r in refs]), dtype=wp.vec3,
+                                     device=d),
+            stride_lift=self._stacked_lift(frames),
         )
+
+    def _stacked_lift(self, frames: int) -> wp.array:
+        """Every clip's stride lift (Nb, F, G) padded to ``frames`` as (C, Nb, frames, G); (C, 1, 1, 1) zeros
+        before :meth:`enable_stride_pace`."""
+        lifts = [r._stride_lift.numpy()[0] for r in self.references]
+        if any(x.shape[2] < 2 for x in lifts):
+            return wp.zeros((len(lifts), 1, 1, 1), dtype=float, device=self.device)
+        padded = [np.concatenate([x, np.repeat(x[:, -1:], frames - x.shape[1], axis=1)], axis=1) for x in lifts]
+        return wp.array(np.stack(padded), dtype=float, device=self.device)

@@ -140,6 +140,7 @@ class ReferenceMotion:
         if self.ground_contact:
             self._apply_ground_contact()
         self._table_index = wp.array(self.table_index, dtype=int, device=d)
+        self._set_stride_tables()
         self._launch_arrays = self._clip_arrays()
 
     # --- properties ----------------------------------------------------------------------------------
@@ -246,6 +247,53 @@ class ReferenceMotion:
         """
         launch_evaluate(self._launch_arrays, times, out, None, env_mask)
 
+    def _set_stride_tables(self):
+        """Each table's stride pivots (T, B) and mean ground velocity (T,) (:mod:`~shapeverse_warp.motion.stride`;
+        read by the kernel only under the stride pace)."""
+        from shapeverse_warp.motion.stride import stride_pivots, stride_velocities
+
+        d = self.device
+        self._stride_pivot = wp.array(stride_pivots(self._clip_joint_rot.numpy(), self.clip.loop).astype(np.float32),
+                                      dtype=wp.quat, device=d)
+        self._stride_velocity = wp.array(stride_velocities(self._clip_root_pos.numpy(), self.clip.fps)
+                                         .astype(np.float32), dtype=wp.vec3, device=d)
+        self._stride_lift = wp.zeros((1, 1, 1, 1), dtype=float, device=d)  # set by set_stride_lift
+
+    def set_stride_lift(self) -> np.ndarray:
+        """Root lift [m] of every body at every clip frame and stride of the lift grid, (Nb, F, G): the lowest
+        capsule point at full stride minus at stride s (the legs straighten as the stride shortens; raised by
+        it, the paced reference keeps its lowest point where the clip has it). Grid: ``STRIDE_LIFT_START + k
+        STRIDE_LIFT_STEP`` (kernels/retarget.py), s = 0.7 … 1.2, the kernel interpolating between. Stored for
+        the kernel (the stride pace); returns it."""
+        b = self.bodies
+        d = self.device
+        f32 = np.float32
+        n = b.count
+        grid = np.round(kr.STRIDE_LIFT_START + kr.STRIDE_LIFT_STEP * np.arange(6), 6)
+        geometry = [wp.array(x.astype(f32), dtype=dtype, device=d) for x, dtype in (
+            (b.capsule_center, wp.vec3), (b.capsule_axis, wp.vec3), (b.capsule_half_length, float),
+            (b.capsule_radius, float))]
+        self._stride_lift = wp.zeros((1, 1, 1, 1), dtype=float, device=d)
+        arrays = self._clip_arrays()
+        state = ReferenceState.allocate(n, d)  # one frame of every body at a time (env i: body i)
+        low = wp.zeros(n, dtype=float, device=d)
+        frames = self.clip.frame_count
+        lowest = np.zeros((n, frames, len(grid)))
+        for f in range(frames):
+            t = f / self.clip.fps
+            for k, stride in enumerate(grid):
+                launch_evaluate(arrays, wp.full(n, t, dtype=float, device=d), state, None, None,
+                                wp.full(n, float(stride), dtype=float, device=d),
+                                wp.full(n, float(stride) * t, dtype=float, device=d))
+                wp.launch(kr.lowest_point_kernel, dim=n, inputs=[*geometry, state.body_pos, state.body_quat],
+                          outputs=[low], device=d)
+                lowest[:, f, k] = low.numpy()
+        full = lowest[:, :, [int(np.argmin(np.abs(grid - 1.0)))]]
+        lift = full - lowest
+        self._stride_lift = wp.array(lift[None].astype(f32), dtype=float, device=d)
+        self._launch_arrays = self._clip_arrays()
+        return lift
+
     def _clip_arrays(self) -> ClipArrays:
         """The kernel's clip arrays for this clip alone (a motion library of one)."""
         d = self.device
@@ -262,6 +310,9 @@ class ReferenceMotion:
             table_index=self._table_index.reshape((1, n)),
             joint_rot=self._clip_joint_rot,
             root_pos=self._clip_root_pos,
+            stride_pivot=self._stride_pivot,
+            stride_velocity=self._stride_velocity,
+            stride_lift=self._stride_lift,
         )
 
     # --- host helpers --------------------------------------------------------------------------------
@@ -283,6 +334,8 @@ class ReferenceMotion:
         sub._root_scale = self._root_scale[sel]
         sub._root_lift = self._root_lift[sel]
         sub._table_index = self._table_index[sel]
+        if self._stride_lift.shape[3] > 1:
+            sub._stride_lift = wp.array(self._stride_lift.numpy()[:, sel], dtype=float, device=self.device)
         sub._launch_arrays = sub._clip_arrays()
         state = ReferenceState.allocate(len(times), self.device)
         sub.evaluate(wp.array(times, dtype=float, device=self.device), state)
@@ -318,6 +371,9 @@ class ClipArrays:
         root_scale: root-translation scale per clip and body, shape (C, Nb); root_lift: root lift [m],
             shape (C, Nb); table_index: table of each clip and body, shape (C, Nb), int.
         joint_rot: local rotations, shape (T, F, B), quat; root_pos: root positions [m], shape (T, F), vec3.
+        stride_pivot: each table's joint pivots of the stride pace, shape (T, B), quat; stride_velocity: each
+            table's mean ground velocity [m per clip second], shape (T,), vec3; stride_lift: root lift [m],
+            shape (C, Nb, F, G) over the lift's stride grid, or (C, 1, 1, 1) when not set (:mod:`.stride`).
     """
 
     parents: wp.array
@@ -331,17 +387,25 @@ class ClipArrays:
     table_index: wp.array
     joint_rot: wp.array
     root_pos: wp.array
+    stride_pivot: wp.array
+    stride_velocity: wp.array
+    stride_lift: wp.array
 
 
 def launch_evaluate(arrays: ClipArrays, times: wp.array, out: ReferenceState, env_clip: wp.array | None,
-                    env_mask: wp.array | None) -> None:
-    """Reference state of every env at its clip time and clip (``env_clip`` None: clip 0)."""
+                    env_mask: wp.array | None, stride: wp.array | None = None,
+                    progress: wp.array | None = None) -> None:
+    """Reference state of every env at its clip time and clip (``env_clip`` None: clip 0); with ``stride``
+    (per env) and ``progress`` (per env, clip seconds at full stride) the stride pace (:mod:`.stride`)."""
+    if (stride is None) != (progress is None):
+        raise ValueError("launch_evaluate: the stride pace needs both stride and progress")
     wp.launch(
         kr.evaluate_reference_kernel,
         dim=times.shape[0],
         inputs=[arrays.parents, arrays.joint_offset, arrays.fps, arrays.frames, arrays.loop, arrays.cycle_yaw,
                 arrays.root_scale, arrays.root_lift, arrays.table_index, arrays.joint_rot, arrays.root_pos,
-                times, env_clip, env_mask],
+                arrays.stride_pivot, arrays.stride_velocity, arrays.stride_lift, times, env_clip, env_mask, stride,
+                progress],
         outputs=[out.body_pos, out.body_quat, out.body_lin_vel, out.body_ang_vel, out.joint_q, out.joint_ang_vel],
         device=times.device,
     )
