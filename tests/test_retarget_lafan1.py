@@ -400,8 +400,11 @@ CLEANUP_CASES = sorted(SOURCES) + ["cmu_walk_original"]
 @pytest.mark.parametrize("source", CLEANUP_CASES)
 def test_cleanup_keeps_knees_forward_and_planted_feet_planted(tmp_path, bodies, source):
     """With the default cleanup, on the five presets: no knee bent backwards (hinge never below -2°), a
-    planted toe slides at most 5 cm over a stance of the source's, and where the source's foot is on the
-    ground the body's foot is within 2.5 cm of it (measured: 2.2 cm at worst, 0.0-2.2 cm)."""
+    planted toe slides at most 5 cm over a stance of the source's and at most 1 cm more than the actor's
+    toe over any stance of that foot (the turn's stance toe slid 2.1 cm where the actor's slides 0.6 cm at most,
+    the leg unable to reach the planted spot at push-off: now 0.0 cm), and where the source's foot is on the
+    ground the body's foot is within 2 cm of it (measured: 1.1 cm at worst; the CMU walk's right foot on small_2
+    was 2.2 cm up in the first frame, pushing off a stance that began before the file)."""
     if source == "cmu_walk_original":
         path, src = CMU_FILES["cmu_walk"], cmu_pose(CMU_FILES["cmu_walk"])
     else:
@@ -412,8 +415,11 @@ def test_cleanup_keeps_knees_forward_and_planted_feet_planted(tmp_path, bodies, 
             who = (source, row["body"], side)
             assert feet["knee_min_deg"] >= -2.0, (who, feet["knee_min_deg"])
             assert feet["slides_m"], who
-            assert max(body for body, _ in feet["slides_m"]) <= 0.05, (who, feet["slides_m"])
-            assert feet["on_ground_max_m"] <= 0.025, (who, feet["on_ground_max_m"])
+            body_slide = max(body for body, _ in feet["slides_m"])
+            actor_slide = max(actor for _, actor in feet["slides_m"])
+            assert body_slide <= 0.05, (who, feet["slides_m"])
+            assert body_slide <= actor_slide + 0.01, (who, feet["slides_m"])
+            assert feet["on_ground_max_m"] <= 0.02, (who, feet["on_ground_max_m"])
 
 
 def test_lafan1_hips_at_one_place_is_refused_naming_the_file(tmp_path):

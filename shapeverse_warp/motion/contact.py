@@ -83,6 +83,17 @@ class ContactSettings:
     """Where the pelvis comes down, a foot without a correction of its own keeps its world position."""
     reach_closest: bool = True
     """A correction out of the leg's reach is cut to its closest approach (False: dropped whole)."""
+    roll_toe: bool = True
+    """A foot on the ball of the foot (heel up) whose planted target the leg cannot reach rolls over the toe:
+    the ankle plantarflexes until the toe joint is down by what the leg left, the toe keeping its world
+    orientation (False: the foot stays up by that much)."""
+    roll_toe_max_deg: float = 30.0
+    roll_flat: float = 0.01
+    """A foot whose toe capsule is at most this much [m] above its ankle capsule counts as flat (may roll)."""
+    hold_leaving: bool = True
+    """A planted foot's vertical correction is held while the foot, leaving, is still on the ground (rolling
+    over the toe at push-off), and fades out over ``blend_s`` after (False: it fades out from the last planted
+    frame, and the foot rises faster than the actor's)."""
 
     @classmethod
     def as_trained(cls) -> ContactSettings:
@@ -90,7 +101,8 @@ class ContactSettings:
         pull, the rising foot, the held swing foot and the closest-approach reach of docs/MOTION.md): the
         embedded run keeps them under ``ground_contact: auto`` until that policy is retrained, since it falls
         on the run the current rules make (tests/test_shipped_policy.py)."""
-        return cls(rise_speed=float("inf"), pull_planted=False, hold_swing_feet=False, reach_closest=False)
+        return cls(rise_speed=float("inf"), pull_planted=False, hold_swing_feet=False, reach_closest=False,
+                   hold_leaving=False, roll_toe=False)
 
 
 @dataclass
@@ -391,8 +403,10 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         # (fading out at snap_pinned_end); the correction of its last planted frame fades out over blend_s
         # as it leaves the ground (the foot rises from where the actor's did, no step).
         snap_pinned = np.where(low <= s.snap_pinned_full, -low, -np.maximum(s.snap_pinned_end - low, 0.0) * ramp_pinned)
-        d_planted = _fade_loop(np.where(planted[..., j], snap_pinned, 0.0)[..., None], planted[..., j], blend, loop,
-                               period)
+        held, held_mask = np.where(planted[..., j], snap_pinned, 0.0), planted[..., j]
+        if s.hold_leaving:
+            held, held_mask = _hold_tail(held, held_mask, ground[..., j], loop, period)
+        d_planted = _fade_loop(held[..., None], held_mask, blend, loop, period)
         if s.pull_planted:
             d[..., 2:] = np.minimum(d[..., 2:], d_planted)
         d[..., 2] = np.maximum(d[..., 2], -low)  # never below the ground
@@ -442,10 +456,22 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     # straightening.
     # Targets are world positions: where the pelvis came down, a foot without a correction of its own (a
     # swing foot) is held where it was rather than lowered with the pelvis into the ground.
+    rolls = [np.zeros((u, frames)), np.zeros((u, frames))]
     for j, side in enumerate(sides):
         target, active = targets[j]
         v = pos[:, :, idx[side]["ankle"]] - pos[:, :, idx[side]["hip"]]
         d = target - pos[:, :, idx[side]["ankle"]]
+        if s.roll_toe:
+            # On the ball of the foot (heel up) or flat, a target lower than the leg reaches is met by rolling
+            # over the toe: the toe joint goes where the correction takes it and the ankle plantarflexes about it
+            # (not a landing foot, heel first with the toe up).
+            ankle, toe = idx[side]["ankle"], idx[side]["toe"]
+            heel_up = body_low(toe) < body_low(ankle) + s.roll_flat
+            candidate = ground[..., j] & heel_up & (d[..., 2] < 0.0) & (np.sum((v + d) ** 2, -1) > reach[j] ** 2)
+            if candidate.any():
+                new_target, rolls[j] = _roll_target(pos, quat, idx[side]["hip"], ankle, toe, d, reach[j], candidate,
+                                                    np.radians(s.roll_toe_max_deg))
+                d = np.where(candidate[..., None], new_target - pos[:, :, ankle], d)
         frac = _reachable_fraction(v, d, reach[j], s.reach_closest)
         targets[j] = (pos[:, :, idx[side]["ankle"]] + frac[..., None] * d,
                       active | (drop > 0.0) if s.hold_swing_feet else active)
@@ -454,6 +480,11 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     for (target, active), side in zip(targets, sides):
         _leg_ik(rot, pos, quat, off, idx[side]["hip"], idx[side]["knee"], idx[side]["ankle"], target, active)
     pos, quat = forward_kinematics(off, root, rot)
+    if s.roll_toe:
+        for j, side in enumerate(sides):
+            if np.any(rolls[j] > 0.0):
+                _roll_ankle(rot, source_rot, idx[side]["ankle"], idx[side]["toe"], rolls[j])
+        pos, quat = forward_kinematics(off, root, rot)
 
     # 7. Arms.
     shoulder_deg = _arms(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period)
@@ -584,6 +615,32 @@ def _level_toe(rot, source_rot, quat, ankle, toe, weight):
     rot[:, :, toe] = _axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
 
 
+def _hold_tail(values, mask, hold, loop, period):
+    """``values`` (U, F) and ``mask`` extended past the end of every run of ``mask`` for as long as ``hold``
+    stays True: the run's last value is kept there (over three unrolled cycles for loops). In a clip that
+    does not loop, a run of ``hold`` at its first frame without any of ``mask`` (a foot leaving a stance that
+    began before the clip) takes the last value of the next run of ``mask``: how far that foot is corrected
+    as it leaves its next stance."""
+    vals, m, h = (_unroll(x, loop, period) for x in (values, mask, hold))
+    vals, m = vals.copy(), m.copy()
+    for i in range(vals.shape[0]):
+        runs = _runs(m[i])
+        for _a, b in runs:
+            c = b
+            while c < m.shape[1] and h[i, c] and not m[i, c]:
+                c += 1
+            vals[i, b:c] = vals[i, b - 1]
+            m[i, b:c] = True
+        if not loop and runs and h[i, 0] and not mask[i, 0]:
+            c = 0
+            while c < m.shape[1] and h[i, c] and not mask[i, c]:
+                c += 1
+            if c < runs[0][0]:  # the run of hold ends before the first run of mask
+                vals[i, :c] = vals[i, runs[0][1] - 1]
+                m[i, :c] = True
+    return _middle(vals, loop, period), _middle(m, loop, period)
+
+
 def _fade_loop(values, mask, frames, loop, period):
     """:func:`_fade` over three unrolled cycles for loops (the wrap is not an edge)."""
     if not loop:
@@ -627,6 +684,38 @@ def _leg_ik(rot, pos, quat, off, hip, knee, ankle, target, active):
     rot[:, :, hip] = np.where(m, local_hip, rot[:, :, hip])
     rot[:, :, knee] = np.where(m, q_knee, rot[:, :, knee])
     rot[:, :, ankle] = np.where(m, rm.quat_normalize(local_ankle), rot[:, :, ankle])
+
+
+def _roll_target(pos, quat, hip, ankle, toe, d, reach, where, max_angle):
+    """Ankle targets (U, F, 3) and plantarflexion angles [rad] (U, F) for feet rolling over the toe: the toe joint
+    at its own position plus the correction ``d``, the foot turned about the ankle's lateral axis (+Y) by the
+    smallest angle on a 1° grid up to ``max_angle`` that brings the ankle within ``reach`` of the hip (the
+    largest where none does); 0 outside ``where``."""
+    grid = np.arange(0.0, max_angle + 1e-9, np.radians(1.0))
+    n = rm.quat_rotate(quat[:, :, ankle], np.array([0.0, 1.0, 0.0]))
+    r = pos[:, :, toe] - pos[:, :, ankle]
+    toe_target = pos[:, :, toe] + d
+    turn = _axis_angle(np.broadcast_to(n[..., None, :], n.shape[:-1] + (len(grid), 3)), grid)
+    ankle_at = toe_target[..., None, :] - rm.quat_rotate(turn, np.broadcast_to(r[..., None, :], turn.shape[:-1] + (3,)))
+    within = np.linalg.norm(ankle_at - pos[:, :, hip, None], axis=-1) <= reach[..., None]
+    k = np.where(within.any(-1), within.argmax(-1), len(grid) - 1)
+    k = np.where(where, k, 0)
+    target = np.take_along_axis(ankle_at, k[..., None, None], -2)[..., 0, :]
+    return target, np.where(where, grid[k], 0.0)
+
+
+def _roll_ankle(rot, source_rot, ankle, toe, angle):
+    """In place on ``rot``: the ankle turned about its local +Y by ``angle`` [rad] (U, F) (plantarflexion), the
+    toe hinge (about -Y) taking the angle back so the toe keeps its world orientation (within the toe's limits,
+    or the source's range where wider)."""
+    turn = _axis_angle(np.broadcast_to(np.array([0.0, 1.0, 0.0]), angle.shape + (3,)), angle)
+    rot[:, :, ankle] = rm.quat_normalize(rm.quat_mul(rot[:, :, ankle], turn))
+    axis = skeleton.joint_axes()[toe]
+    lo, hi = np.radians(skeleton.SKELETON[toe].limit_deg)
+    theta = rm.quat_twist_angle(rot[:, :, toe], axis)
+    src = rm.quat_twist_angle(source_rot[:, :, toe], axis)
+    new = np.clip(theta + angle, min(src.min(), lo), max(src.max(), hi))
+    rot[:, :, toe] = _axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
 
 
 def _leg_terms(off, knee, ankle):
