@@ -32,6 +32,7 @@ import warnings
 
 import numpy as np
 import pytest
+from figure8 import INCH, write_figure8
 from scipy.spatial.transform import Rotation as R
 from test_retarget_acceptance import FILE_AXES, ROLES, foot_lows, leg_angles, motion_globals
 
@@ -281,7 +282,16 @@ SEGMENTS = {"thigh": ("hip", "knee"), "shank": ("knee", "ankle"), "foot": ("ankl
 
 def _yaw_align(src, body):
     """The source turned about +Z so that its travel (or facing) matches the body's (the loader turns a clip
-    to travel along +X; the file's own heading is arbitrary)."""
+    to travel along +X; the file's own heading is arbitrary). A path that comes back near its start (under
+    30 % of its length from it: a figure-8) is turned onto the body's pelvis path instead (least squares)."""
+    path = np.linalg.norm(np.diff(src["pelvis"][:, :2], axis=0), axis=-1).sum()
+    if np.linalg.norm(src["pelvis"][-1, :2] - src["pelvis"][0, :2]) < 0.3 * path:
+        a = src["pelvis"][:, :2] - src["pelvis"][:, :2].mean(0)
+        b = body["pelvis"][:, :2] - body["pelvis"][:, :2].mean(0)
+        yaw = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b))
+        turn = R.from_euler("z", yaw)
+        return {k: turn.apply(v) for k, v in src.items()}
+
     def heading(pos):
         travel = pos["pelvis"][-1] - pos["pelvis"][0]
         lateral = (pos["left_hip"] - pos["right_hip"]).mean(0)
@@ -386,15 +396,15 @@ def test_lafan1_conventions_upright_and_the_actors_joints(tmp_path, bodies, sour
             assert row[key][0] < 3.0, (who, key, row[key])
 
 
-def cmu_pose(path):
-    """Joint positions {role: (F, 3)} [m] in our axes of a CMU (MotionBuilder release) file."""
+def cmu_pose(path, unit=CMU_UNIT):
+    """Joint positions {role: (F, 3)} [m] in our axes of a CMU (MotionBuilder release) file in ``unit`` [m]."""
     bvh = read_bvh(path)
     _, pos = fk(bvh)
     to_ours = FILE_AXES["y-up"].inv()
-    return {role: to_ours.apply(pos[bvh["names"].index(name)]) * CMU_UNIT for role, name in CMU_NAMES.items()}
+    return {role: to_ours.apply(pos[bvh["names"].index(name)]) * unit for role, name in CMU_NAMES.items()}
 
 
-CLEANUP_CASES = sorted(SOURCES) + ["cmu_walk_original"]
+CLEANUP_CASES = sorted(SOURCES) + ["cmu_walk_original", "figure8_walk"]
 
 
 @pytest.mark.parametrize("source", CLEANUP_CASES)
@@ -403,14 +413,22 @@ def test_cleanup_keeps_knees_forward_and_planted_feet_planted(tmp_path, bodies, 
     planted toe slides at most 5 cm over a stance of the source's and at most 1 cm more than the actor's
     toe over any stance of that foot (the turn's stance toe slid 2.1 cm where the actor's slides 0.6 cm at most,
     the leg unable to reach the planted spot at push-off: now 0.0 cm), and where the source's foot is on the
-    ground the body's foot is within 2 cm of it (measured: 1.1 cm at worst; the CMU walk's right foot on small_2
-    was 2.2 cm up in the first frame, pushing off a stance that began before the file)."""
+    ground the body's foot is within 2 cm of it (measured: 1.6 cm at worst; the CMU walk's right foot on small_2
+    was 2.2 cm up in the first frame, pushing off a stance that began before the file); the pelvis upright and
+    knee and hip within 3° of the source's on average. ``figure8_walk``: the CMU walk bent onto a figure-8 in
+    inches (tests/figure8.py)."""
     if source == "cmu_walk_original":
         path, src = CMU_FILES["cmu_walk"], cmu_pose(CMU_FILES["cmu_walk"])
+    elif source == "figure8_walk":
+        path = write_figure8(tmp_path / "figure8_walk.bvh")
+        src = cmu_pose(path, INCH)
     else:
         path = SOURCES[source](tmp_path / f"{source}.bvh")
         src = None
     for row in measure(path, bodies, src=src):
+        assert row["pelvis_up"].min() > 0.85, (source, row["body"], row["pelvis_up"].min())
+        for key in ("left_knee", "right_knee", "left_hip", "right_hip"):
+            assert row[key][0] < 3.0, (source, row["body"], key, row[key])
         for side, feet in row["feet"].items():
             who = (source, row["body"], side)
             assert feet["knee_min_deg"] >= -2.0, (who, feet["knee_min_deg"])
