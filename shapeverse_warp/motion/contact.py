@@ -690,18 +690,21 @@ def _roll_target(pos, quat, hip, ankle, toe, d, reach, where, max_angle):
     """Ankle targets (U, F, 3) and plantarflexion angles [rad] (U, F) for feet rolling over the toe: the toe joint
     at its own position plus the correction ``d``, the foot turned about the ankle's lateral axis (+Y) by the
     smallest angle on a 1° grid up to ``max_angle`` that brings the ankle within ``reach`` of the hip (the
-    largest where none does); 0 outside ``where``."""
+    largest where none does); computed on the frames of ``where`` only (the ankle and angle 0 elsewhere)."""
     grid = np.arange(0.0, max_angle + 1e-9, np.radians(1.0))
-    n = rm.quat_rotate(quat[:, :, ankle], np.array([0.0, 1.0, 0.0]))
-    r = pos[:, :, toe] - pos[:, :, ankle]
-    toe_target = pos[:, :, toe] + d
-    turn = _axis_angle(np.broadcast_to(n[..., None, :], n.shape[:-1] + (len(grid), 3)), grid)
-    ankle_at = toe_target[..., None, :] - rm.quat_rotate(turn, np.broadcast_to(r[..., None, :], turn.shape[:-1] + (3,)))
-    within = np.linalg.norm(ankle_at - pos[:, :, hip, None], axis=-1) <= reach[..., None]
+    uu, ff = np.nonzero(where)
+    n = rm.quat_rotate(quat[uu, ff, ankle], np.array([0.0, 1.0, 0.0]))  # (n, 3)
+    r = pos[uu, ff, toe] - pos[uu, ff, ankle]
+    toe_target = pos[uu, ff, toe] + d[uu, ff]
+    turn = _axis_angle(np.broadcast_to(n[:, None], (len(uu), len(grid), 3)), grid)
+    ankle_at = toe_target[:, None] - rm.quat_rotate(turn, np.broadcast_to(r[:, None], turn.shape[:-1] + (3,)))
+    within = np.linalg.norm(ankle_at - pos[uu, ff, hip][:, None], axis=-1) <= reach[uu, ff][:, None]
     k = np.where(within.any(-1), within.argmax(-1), len(grid) - 1)
-    k = np.where(where, k, 0)
-    target = np.take_along_axis(ankle_at, k[..., None, None], -2)[..., 0, :]
-    return target, np.where(where, grid[k], 0.0)
+    target = pos[:, :, ankle].copy()
+    angle = np.zeros(where.shape)
+    target[uu, ff] = ankle_at[np.arange(len(uu)), k]
+    angle[uu, ff] = grid[k]
+    return target, angle
 
 
 def _roll_ankle(rot, source_rot, ankle, toe, angle):
