@@ -22,11 +22,14 @@ every body and frame (vectorised over both; docs/MOTION.md gives the numbers):
    interpolate the correction between their neighbours; smoothed over ``smooth_s``.
 5. **Foot targets:** ground feet near z = 0 snapped onto it (fading out between ``snap_full`` and
    ``snap_end``), planted feet (pinned and firm) from further (``snap_pinned_full`` … ``snap_pinned_end``),
-   no foot below it, pinned toes at the mean of their pinned positions; offsets fade out over ``blend_s``.
+   no foot below it, pinned toes at the mean of their pinned positions; offsets fade out over ``blend_s``
+   (a planted foot's vertical one held while the foot, leaving, is still on the ground: ``hold_leaving``).
 6. **Reach and leg IK:** the pelvis lowered (at most ``max_drop``) where the carrying foot is out of reach
    with ``knee_extend_deg`` of extra extension; feet keep their world targets where it came down (a swing
    foot is not lowered with it); remaining corrections cut to what the leg reaches (never one towards the
-   hip); then a closed-form two-bone IK (knee nearest the source's angle, within its limits).
+   hip), except that a flat or heel-up ground foot rolls over the toe instead (``roll_toe``: the toe joint at
+   its target, the ankle plantarflexed about it until the leg reaches); then a closed-form two-bone IK
+   (knee nearest the source's angle, within its limits).
 7. **Arms out of the body:** the shoulder turned outward by the smallest angle on a 1° grid that clears
    the trunk and leg capsules by ``arm_clearance``.
 
