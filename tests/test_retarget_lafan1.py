@@ -342,7 +342,7 @@ def measure(path, bodies, ground_contact="on", src=None):
         quat = out["body_quat"]
         aligned = _yaw_align(src, pos)
         frame = R.from_quat(quat[:, 0])
-        row = {"body": bodies.names[i], "frames": len(out["times"])}
+        row = {"body": bodies.names[i], "frames": len(out["times"]), "report": ref.contact_report(i)}
         row["pelvis_up"] = frame.apply([0.0, 0.0, 1.0])[:, 2]
         row["pelvis_left"] = np.sum(frame.apply([0.0, 1.0, 0.0])
                                     * _unit(aligned["left_hip"] - aligned["right_hip"]), -1)
@@ -438,6 +438,26 @@ def test_cleanup_keeps_knees_forward_and_planted_feet_planted(tmp_path, bodies, 
             assert body_slide <= 0.05, (who, feet["slides_m"])
             assert body_slide <= actor_slide + 0.01, (who, feet["slides_m"])
             assert feet["on_ground_max_m"] <= 0.02, (who, feet["on_ground_max_m"])
+        check_report_against_source(source, row)
+
+
+def check_report_against_source(source, row):
+    """The cleanup's change report (``report["source"]``, what ``motion retarget`` prints and writes) gives the
+    knee and hip errors this test measures with its own forward kinematics of the file (within 0.5°), and the
+    same planted-toe travel and ground offset (within 2 mm)."""
+    report = row["report"]["source"]
+    assert report["from"] == "file", (source, report["from"])
+    for key in ("left_knee", "right_knee", "left_hip", "right_hip"):
+        got = report["joint_angle_error_deg"][key]
+        assert abs(got["mean"] - row[key][0]) <= 0.5, (source, key, got, row[key])
+        assert abs(got["max"] - row[key][1]) <= 0.5, (source, key, got, row[key])
+    for side, feet in row["feet"].items():
+        got = report["feet"][side]
+        assert got["stances"] == len(feet["slides_m"]), (source, side, got, feet["slides_m"])
+        assert abs(got["body_slide_max_m"] - max(b for b, _ in feet["slides_m"])) <= 0.002, (source, side, got)
+        assert abs(got["actor_slide_max_m"] - max(a for _, a in feet["slides_m"])) <= 0.002, (source, side, got)
+        assert abs(got["ground_offset_max_m"] - feet["on_ground_max_m"]) <= 0.002, (source, side, got)
+        assert abs(got["knee_hinge_min_deg"] - feet["knee_min_deg"]) <= 0.5, (source, side, got)
 
 
 def test_lafan1_hips_at_one_place_is_refused_naming_the_file(tmp_path):

@@ -215,6 +215,7 @@ def load_amass(path, fps: float | None = None, name: str | None = None, unit=Non
                   "up": described["up"], "up_found_by": "given" if axes["up"] is not None else "convention",
                   "forward": described["forward"], "forward_found_by": how["forward"],
                   "joint_map": {b: SMPL_JOINT_NAMES[i] for b, i in zip(skeleton.BODY_NAMES, skeleton.SMPL_INDEX)}},
+        source_pos=orient.rest_skeleton_positions(rot, root, SMPL_MEAN_LEG_LENGTH),
     )
     return clip.check_trainable(path)
 

@@ -730,19 +730,24 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
             root_pos[:, k] = values[:, joints[0].channel_start + joints[0].channels.index(f"{axis}position")]
     del values
 
+    # The file's own forward kinematics (its joints' positions, file axes and units): the rest alignment of a
+    # rig without a standing rest pose reads it, and the clip keeps it for the change report.
+    pos = {}
+    for i in sorted(needed):
+        p = joints[i].parent
+        pos[i] = root_pos if p < 0 else pos[p] + rm.quat_rotate(glob[p], joints[i].offset)
     if rest_stands(rest, mapping):
         alignment = "rest pose"
         frame = _rest_frame(path, joints, rest, mapping)
         corrections = rest_corrections(joints, rest, mapping, frame)
     else:
         alignment = "motion"
-        pos = {}
-        for i in sorted(needed):
-            p = joints[i].parent
-            pos[i] = root_pos if p < 0 else pos[p] + rm.quat_rotate(glob[p], joints[i].offset)
         corrections = pose_corrections(joints, mapping, glob, pos, leg, path)
         frame = rm.quat_mul(glob[0][0], corrections[0])  # the pelvis in the file's axes at frame 0
-        del pos
+    source = np.full((frame_count, skeleton.BODY_COUNT, 3), np.nan, dtype=np.float32)
+    for b, j in mapping.items():
+        source[:, b] = pos[j]
+    del pos
     try:
         to_ours = _file_axes(up_axis, forward_axis, frame)
     except ValueError as exc:
@@ -768,6 +773,9 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
         raise _common.fail(path, "forward", str(exc).split(": ", 1)[1]) from None
     rot, foot_pitch = orient.flatten_stance_feet(rot, root, fps, leg_m)
     _common.check_clip_arrays(path, rot, root)
+    total = rm.quat_mul(how["rotation"], to_ours)
+    for b in mapping:
+        source[:, b] = rm.quat_rotate(total, source[:, b].astype(np.float64)) * scale
     # The file axes that ended up as our up and forward, for `motion info`.
     axes = orient.describe_axes(rm.quat_mul(how["rotation"], to_ours))
     mapped = set(mapping.values())
@@ -786,6 +794,7 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
                   "up": axes["up"], "up_found_by": how["up"], "forward": axes["forward"],
                   "forward_found_by": how["forward"], "foot_pitch_removed_deg": foot_pitch,
                   "rest_alignment": alignment},
+        source_pos=source,
     )
 
 

@@ -181,6 +181,23 @@ def contact_lines(report, body: str) -> list[str]:
                      + (f"; sliding while touching (within 5 mm, {foot['touching_frames']} frames) "
                         f"{foot['mean_slide_m_s']:.3f} m/s on average (max {foot['max_slide_m_s']:.3f} m/s)"
                         if foot["touching_frames"] else ""))
+    source = report.get("source")
+    if source:
+        errors = source["joint_angle_error_deg"]
+        parts = [f"{key} {errors[key]['mean']:.1f}/{errors[key]['max']:.1f}" for key in
+                 ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle") if key in errors]
+        what = ("the file's own joints" if source["from"] == "file"
+                else "the clip's rotations on a straight rest skeleton")
+        lines.append(f"  against the source ({what}): joint-line angle error mean/max deg: {', '.join(parts) or '-'}")
+        for side, foot in source["feet"].items():
+            text = f"  {side} foot against the source: knee hinge at least {foot['knee_hinge_min_deg']:.1f} deg"
+            if foot["stances"]:
+                text += (f"; planted toe travels at most {foot['body_slide_max_m'] * 100:.1f} cm per stance "
+                         f"(the actor's, scaled, {foot['actor_slide_max_m'] * 100:.1f} cm; {foot['stances']} stances)")
+            if foot["ground_offset_max_m"] is not None:
+                text += (f"; where the source's foot is on the ground the body's is within "
+                         f"{foot['ground_offset_max_m'] * 100:.1f} cm of it")
+            lines.append(text)
     return lines
 
 

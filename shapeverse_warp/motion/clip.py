@@ -44,6 +44,10 @@ class MotionClip:
         mapped_joints: source joint names that drive a canonical body (for ``motion info``).
         dropped_joints: source joint names that were folded into their parent or ignored.
         metadata: free-form provenance (file, licence, conversion).
+        source_pos: optional world positions of the source's own joints [m], shape (F, B, 3), our axes (those of
+            ``root_pos``, before any retargeting): row ``b`` is the file joint that drives body ``b`` by the
+            file's own forward kinematics (NaN where none does). The ground-contact change report measures the
+            retargeted bodies against it (``contact.change_report``). Not written by :meth:`to_npz`.
     """
 
     name: str
@@ -59,6 +63,7 @@ class MotionClip:
     mapped_joints: list[str] = field(default_factory=list)
     dropped_joints: list[str] = field(default_factory=list)
     metadata: dict = field(default_factory=dict)
+    source_pos: np.ndarray | None = None
 
     def __post_init__(self):
         self.joint_rot = np.asarray(self.joint_rot, dtype=np.float64)
@@ -70,6 +75,11 @@ class MotionClip:
             raise ValueError(f"MotionClip.root_pos: expected shape ({frames}, 3), got {self.root_pos.shape}")
         if frames < 1:
             raise ValueError("MotionClip: zero frames")
+        if self.source_pos is not None:
+            self.source_pos = np.asarray(self.source_pos, dtype=np.float32)
+            if self.source_pos.shape != (frames, BODY_COUNT, 3):
+                raise ValueError(f"MotionClip.source_pos: expected shape ({frames}, {BODY_COUNT}, 3), got "
+                                 f"{self.source_pos.shape}")
         if not self.fps > 0.0 or not np.isfinite(self.fps):
             raise ValueError(f"MotionClip.fps: must be positive and finite, got {self.fps}")
         self.joint_rot = rm.quat_normalize(self.joint_rot)
@@ -255,7 +265,13 @@ class MotionClip:
         times = np.linspace(0.0, self.duration, count)
         # Sample inside one cycle only: the last time equals the duration, which must give the last frame.
         pos, rot = sampling.sample_clip(self.joint_rot, self.root_pos, self.fps, False, times)
-        return replace(self, fps=float(fps), joint_rot=rot, root_pos=pos)
+        source = None
+        if self.source_pos is not None:  # linear between frames
+            x = times * self.fps
+            k = np.minimum(np.floor(x).astype(int), self.frame_count - 2)
+            w = (x - k)[:, None, None]
+            source = (1.0 - w) * self.source_pos[k] + w * self.source_pos[k + 1]
+        return replace(self, fps=float(fps), joint_rot=rot, root_pos=pos, source_pos=source)
 
     # --- storage -------------------------------------------------------------------------------------
     def to_npz(self, path) -> None:

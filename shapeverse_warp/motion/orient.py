@@ -109,6 +109,25 @@ def nominal_positions(joint_rot: np.ndarray, root_pos: np.ndarray, leg_length: f
     return pos
 
 
+def rest_skeleton_positions(joint_rot: np.ndarray, root_pos: np.ndarray, leg_length: float) -> np.ndarray:
+    """Joint positions (F, B, 3) [m] of a clip's own rotations on the straight T-pose skeleton its rotations are
+    relative to (limb joints along their parent's ``skeleton.rest_directions()``, the other offsets nominal;
+    lengths scaled to ``leg_length``): the source's forward kinematics for formats that hold rotations only
+    (AMASS without an SMPL model file)."""
+    offsets = NOMINAL_OFFSETS * (leg_length / NOMINAL_LEG_M)
+    directions = skeleton.rest_directions().astype(np.float64)
+    offsets = offsets.copy()
+    for side in ("left", "right"):
+        for part in ("knee", "ankle", "toe", "elbow", "wrist"):
+            b = skeleton.body_index(f"{side}_{part}")
+            offsets[b] = directions[skeleton.BODY_PARENTS[b]] * np.linalg.norm(offsets[b])
+    world = _world_quats(joint_rot)
+    pos = np.empty(joint_rot.shape[:2] + (3,))
+    for b, parent in enumerate(skeleton.BODY_PARENTS):
+        pos[:, b] = root_pos if parent < 0 else pos[:, parent] + rm.quat_rotate(world[:, parent], offsets[b])
+    return pos
+
+
 def _world_quats(joint_rot: np.ndarray) -> np.ndarray:
     out = np.empty_like(joint_rot)
     for b, parent in enumerate(skeleton.BODY_PARENTS):
