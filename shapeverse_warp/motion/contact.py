@@ -90,6 +90,10 @@ class ContactSettings:
     """A foot on the ball of the foot (heel up) whose planted target the leg cannot reach rolls over the toe:
     the ankle plantarflexes until the toe joint is down by what the leg left, the toe keeping its world
     orientation (False: the foot stays up by that much)."""
+    follow_source: bool = True
+    """Where the clip holds the file's own joints (``clip.source_pos``): a foot is held on the ground while still
+    but up to ``height_still`` high, and a planted foot pulled down from ``snap_pinned_full``, only where the
+    actor's own foot is within ``height_on`` of its floor (False: whatever the actor's foot does)."""
     roll_toe_max_deg: float = 30.0
     roll_flat: float = 0.01
     """A foot whose toe capsule is at most this much [m] above its ankle capsule counts as flat (may roll)."""
@@ -105,7 +109,7 @@ class ContactSettings:
         embedded run keeps them under ``ground_contact: auto`` until that policy is retrained, since it falls
         on the run the current rules make (tests/test_shipped_policy.py)."""
         return cls(rise_speed=float("inf"), pull_planted=False, hold_swing_feet=False, reach_closest=False,
-                   hold_leaving=False, roll_toe=False)
+                   hold_leaving=False, roll_toe=False, follow_source=False)
 
 
 @dataclass
@@ -267,17 +271,21 @@ def _unroll(x, loop, period):
     return np.concatenate([x[:, :period]] * 3, axis=1)
 
 
-def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings, fps=1.0):
+def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings, fps=1.0, source_rel=None):
     """(ground, pinned, firm) per frame (U, F) from a foot's lowest point above its floor (U, F) and its toe speeds
     (ground plane, and 3-D) over the unrolled cycles.
 
     *Ground*: within ``height_on`` of the floor, or within ``height_still`` and still (3-D toe speed below
     the pinning speed): a planted foot whose body-side height drifts by a few centimetres from the
-    source's (a crouch on legs shaped unlike the actor's) is still on the ground."""
+    source's (a crouch on legs shaped unlike the actor's) is still on the ground; with ``source_rel`` (U, F), the
+    source's own foot height above its floor scaled to the body [m], only where the actor's foot is within
+    ``height_on`` of its floor (a foot the actor lifts slowly, toe down, is not held on the ground)."""
     v_on = s.speed_on[0] + s.speed_on[1] * root_speed
     v_off = s.speed_off[0] + s.speed_off[1] * root_speed
     rel_u = _unroll(rel, loop, period)
     still = rel_u < s.height_still
+    if source_rel is not None:
+        still &= _unroll(source_rel, loop, period) < s.height_on
     ground = hysteresis((rel_u < s.height_on) | (still & (speed3_u < v_on)),
                         (rel_u < s.height_off) | (still & (speed3_u < v_off)))
     pinned = hysteresis(ground & (speed_u < v_on), ground & (speed_u < v_off))
@@ -345,6 +353,15 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     def foot_low(side):
         return np.minimum(body_low(idx[side]["ankle"]), body_low(idx[side]["toe"]))
 
+    # The source's own foot height above its floor (the file's joints, scaled to each body), where the clip holds
+    # the file's forward kinematics: a foot the actor lifted is not treated as a planted foot drifting up.
+    source_rel = None
+    if s.follow_source and getattr(clip, "source_pos", None) is not None:
+        source_pos, _ = _source_positions(clip)
+        if np.isfinite(source_pos[:, [idx[side][p] for side in sides for p in ("ankle", "toe")]]).all():
+            source_rel = np.stack([source_stances(source_pos, side, fps)[1] for side in sides], -1)  # (F, 2)
+            source_rel = np.asarray(leg_scale, dtype=np.float64)[:, None, None] * source_rel[None]
+
     psi = float(cycle_yaw) if loop else 0.0
     blend = max(1, int(round(s.blend_s * fps)))
     smooth = int(round(s.smooth_s * fps))
@@ -366,8 +383,9 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         for j, side in enumerate(sides):
             toe = _unroll_points(pos[:, :, idx[side]["toe"]], root, psi, loop, period)
             rel = foot_low(side) - floor[:, None, j]
-            ground[..., j], pinned[..., j], firm[..., j] = _labels(rel, _speed(toe, fps), _speed(toe, fps, 3),
-                                                                   root_speed, loop, period, s, fps)
+            ground[..., j], pinned[..., j], firm[..., j] = _labels(
+                rel, _speed(toe, fps), _speed(toe, fps, 3), root_speed, loop, period, s, fps,
+                None if source_rel is None else source_rel[..., j])
         return ground, pinned, firm
 
     # 2. + 4. Contact labels, and toes levelled while on the ground; labelled again on the levelled feet
@@ -406,7 +424,8 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         # (fading out at snap_pinned_end); the correction of its last planted frame fades out over blend_s
         # as it leaves the ground (the foot rises from where the actor's did, no step).
         snap_pinned = np.where(low <= s.snap_pinned_full, -low, -np.maximum(s.snap_pinned_end - low, 0.0) * ramp_pinned)
-        held, held_mask = np.where(planted[..., j], snap_pinned, 0.0), planted[..., j]
+        pull = planted[..., j] if source_rel is None else planted[..., j] & (source_rel[..., j] < s.height_on)
+        held, held_mask = np.where(pull, snap_pinned, 0.0), pull
         if s.hold_leaving:
             held, held_mask = _hold_tail(held, held_mask, ground[..., j], loop, period)
         d_planted = _fade_loop(held[..., None], held_mask, blend, loop, period)
