@@ -84,3 +84,21 @@ def write_figure8(path, cycles=7, radius=1.4, source=WALK):
     body += [" ".join(f"{v:.5f}" for v in row) for row in out]
     path.write_text("\n".join(header + body) + "\n")
     return path
+
+
+RUN = REPO / "tests" / "data" / "cmu" / "35_17_run_30fps.bvh"
+RUN_START, RUN_PERIOD = 3, 22
+"""One gait cycle of the CMU run (35_17 at 30 fps, 41 frames): frame 25 repeats frame 3 within 1.3° per channel
+on average (the nearest of any start and period: 0 and 22 too), and from frame 3 no stance straddles the seam
+(from frame 0 the right stance did, its toe jumping 4 cm there)."""
+
+
+def write_figure8_run(path, cycles=16, radius=3.0):
+    """The CMU run's cycle (frames 3-25) repeated ``cycles`` times and bent onto a figure-8 of two circles
+    of ``radius`` [m] (:func:`write_figure8`), in inches; returns the path."""
+    lines = RUN.read_text().splitlines()
+    motion = next(i for i, line in enumerate(lines) if line.strip() == "MOTION")
+    rows = [line for line in lines[motion + 3:] if line.strip()][RUN_START:RUN_START + RUN_PERIOD + 1]
+    cycle = path.with_name(path.stem + "_cycle.bvh")
+    cycle.write_text("\n".join(lines[:motion + 1] + [f"Frames: {len(rows)}", lines[motion + 2]] + rows) + "\n")
+    return write_figure8(path, cycles=cycles, radius=radius, source=cycle)

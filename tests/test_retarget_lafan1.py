@@ -32,7 +32,7 @@ import warnings
 
 import numpy as np
 import pytest
-from figure8 import INCH, write_figure8
+from figure8 import INCH, write_figure8, write_figure8_run
 from scipy.spatial.transform import Rotation as R
 from test_retarget_acceptance import FILE_AXES, ROLES, foot_lows, leg_angles, motion_globals
 
@@ -404,7 +404,7 @@ def cmu_pose(path, unit=CMU_UNIT):
     return {role: to_ours.apply(pos[bvh["names"].index(name)]) * unit for role, name in CMU_NAMES.items()}
 
 
-CLEANUP_CASES = sorted(SOURCES) + ["cmu_walk_original", "figure8_walk"]
+CLEANUP_CASES = sorted(SOURCES) + ["cmu_walk_original", "figure8_walk", "figure8_run"]
 
 
 @pytest.mark.parametrize("source", CLEANUP_CASES)
@@ -421,6 +421,9 @@ def test_cleanup_keeps_knees_forward_and_planted_feet_planted(tmp_path, bodies, 
         path, src = CMU_FILES["cmu_walk"], cmu_pose(CMU_FILES["cmu_walk"])
     elif source == "figure8_walk":
         path = write_figure8(tmp_path / "figure8_walk.bvh")
+        src = cmu_pose(path, INCH)
+    elif source == "figure8_run":
+        path = write_figure8_run(tmp_path / "figure8_run.bvh")
         src = cmu_pose(path, INCH)
     else:
         path = SOURCES[source](tmp_path / f"{source}.bvh")
