@@ -23,6 +23,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from shapeverse_warp import policy_index
 from shapeverse_warp.body.sets import BODY_SETS
 from shapeverse_warp.errors import BodyError, ConfigError
 from shapeverse_warp.joint_tables import DEFAULT_EFFORT_WEIGHTS, DEFAULT_GAINS, DEFAULT_STRENGTH_PER_FFM
@@ -140,12 +141,9 @@ def _init(name, value):
         _fail(name, value, "must be auto, scratch, pretrained, pretrained:<name> or a checkpoint path")
     if value in ("auto", "scratch"):
         return
-    import shapeverse_warp.rl.pretrained as pretrained
-
-    if pretrained.is_pretrained(value):
-        if (value.partition(":")[2] or pretrained.index()["default"]) not in pretrained.names():
-            _fail(name, value, "is not a shipped policy; choose one of "
-                  + ", ".join("pretrained:" + n for n in pretrained.names()))
+    if policy_index.is_pretrained(value):
+        if not policy_index.is_known(value):
+            _fail(name, value, "is not a shipped policy; choose one of " + policy_index.choices())
     elif not Path(value).expanduser().exists():
         _fail(name, value, "is not auto, scratch, pretrained, pretrained:<name> or an existing checkpoint path")
 
@@ -385,12 +383,8 @@ def _checkpoint(name, value):
     """``checkpoint``: a path (checked where it is read) or a shipped policy whose name is known (refused
     before hydra starts, not after the job has begun)."""
     text(name, value)
-    import shapeverse_warp.rl.pretrained as pretrained
-
-    if pretrained.is_pretrained(value) and (value.partition(":")[2] or pretrained.index()["default"]) \
-            not in pretrained.names():
-        raise ConfigError(f"{name}: {value} is not a shipped policy; choose one of "
-                          + ", ".join("pretrained:" + n for n in pretrained.names()))
+    if policy_index.is_pretrained(value) and not policy_index.is_known(value):
+        raise ConfigError(f"{name}: {value} is not a shipped policy; choose one of {policy_index.choices()}")
 
 
 TOP_LEVEL = {"checkpoint": optional(_checkpoint)}

@@ -4,6 +4,10 @@ Every ``import`` of a ``shapeverse_warp`` module counts, at module level or insi
 import still ties the two modules: one cannot be understood, moved or tested without the other). The graph is
 read from the source with ``ast``, so nothing is imported; ``kernels/`` is read as ``shapeverse_warp.kernels``,
 as it is installed.
+
+Importing ``a.b.c`` first runs the ``__init__`` of ``a`` and of ``a.b``, so an import counts as an edge to every
+package above its target too (``import shapeverse_warp.rl.pretrained`` runs ``rl/__init__``, which imports the
+runner): a cycle through a package ``__init__`` is a cycle.
 """
 
 import ast
@@ -50,8 +54,10 @@ def import_graph() -> dict[str, set[str]]:
                 targets = [f"{base}.{alias.name}" for alias in node.names] + [base]
             for target in targets:
                 hit = _resolve(target, modules)
-                if hit and hit != module and not module.startswith(hit + "."):
-                    edges.add(hit)
+                while hit:
+                    if hit != module and not module.startswith(hit + "."):
+                        edges.add(hit)
+                    hit = hit.rpartition(".")[0]
         graph[module] = edges
     return graph
 
@@ -94,6 +100,33 @@ def test_the_graph_is_read():
     assert "shapeverse_warp.kernels.pd" in graph["shapeverse_warp.sim.world"]
 
 
+def test_a_package_init_counts():
+    """``from a.b import c`` runs ``a/b/__init__``: the edge to the package is in the graph (a cycle that only
+    closes through a package ``__init__`` is found); a module's own packages are not its edges."""
+    graph = import_graph()
+    assert "shapeverse_warp.rl" in graph["shapeverse_warp.training"]
+    assert "shapeverse_warp.rl" not in graph["shapeverse_warp.rl.runner"]
+    assert "shapeverse_warp" not in graph["shapeverse_warp.training"]
+
+
+def test_validation_depends_on_nothing_in_rl():
+    """Checking a configuration (``train.init=pretrained:<name>`` included) loads neither torch nor the runner:
+    the names of the shipped policies are read through :mod:`shapeverse_warp.policy_index`."""
+    upward = sorted(t for t in graph_closure("shapeverse_warp.validation") if t.startswith("shapeverse_warp.rl"))
+    assert not upward, f"validation reaches {upward}"
+
+
+def graph_closure(module: str) -> set[str]:
+    """Every package module that importing ``module`` may run (deferred imports included)."""
+    graph, seen, todo = import_graph(), set(), [module]
+    while todo:
+        for nxt in graph.get(todo.pop(), ()):
+            if nxt not in seen:
+                seen.add(nxt)
+                todo.append(nxt)
+    return seen
+
+
 def test_no_import_cycle():
     cycle = find_cycle(import_graph())
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
@@ -105,3 +138,18 @@ def test_body_does_not_import_the_output_layer():
     upward = sorted((module, target) for module, targets in graph.items() if module.startswith("shapeverse_warp.body")
                     for target in targets if target == "shapeverse_warp.io" or target.startswith("shapeverse_warp.io."))
     assert not upward, f"body imports io: {upward}"
+
+
+def test_checking_a_shipped_policy_name_loads_neither_torch_nor_rl():
+    """The same, run: ``train.init=pretrained:<name>`` and ``checkpoint=pretrained`` are checked with the index
+    alone."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from shapeverse_warp import validation\n"
+            "validation.check_field('train', 'init', 'pretrained')\n"
+            "validation.TOP_LEVEL['checkpoint']('checkpoint', 'pretrained')\n"
+            "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('shapeverse_warp.rl')))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -19,6 +19,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from shapeverse_warp import policy_index
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.config import register
 from shapeverse_warp.errors import CheckpointError
@@ -163,7 +164,7 @@ def test_pretrained_names_resolve_and_are_checked(tmp_path, monkeypatch):
     blob = bytearray(default.read_bytes())
     blob[-10] ^= 0xFF
     (damaged / entry["file"]).write_bytes(bytes(blob))
-    monkeypatch.setattr(pretrained, "_directory", lambda: damaged)
+    monkeypatch.setattr(policy_index, "directory", lambda: damaged)
     pretrained.index.cache_clear()
     try:
         with pytest.raises(CheckpointError, match="sha256"):

@@ -1,46 +1,24 @@
 """Trained policies shipped with the package: ``checkpoint=pretrained`` / ``checkpoint=pretrained:<name>``.
 
-The files live in ``shapeverse_warp/data/policies/`` with ``index.json``, which records for each policy
-where it came from (commit, command, device, iterations, samples, its evaluation table) and its sha256.
+The files live in ``shapeverse_warp/data/policies/`` with ``index.json``, which records for each policy where
+it came from (commit, command, device, iterations, samples, its evaluation table) and its sha256.
 A policy depends on the observation layout, action layout, PD law, physics settings and body model it
-was trained with; ``tests/test_shipped_policy.py`` keeps the shipped ones walking.
+was trained with; ``tests/test_shipped_policy.py`` keeps the shipped ones walking. The index is read by
+:mod:`shapeverse_warp.policy_index` (below ``validation``, which checks the names without torch); this module
+adds the file and its sha256.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 
+from shapeverse_warp import policy_index
 from shapeverse_warp.errors import CheckpointError
+from shapeverse_warp.policy_index import index, is_pretrained, names
 
-PREFIX = "pretrained"
-
-
-def _directory() -> Path:
-    return Path(str(resources.files("shapeverse_warp") / "data" / "policies"))
-
-
-@lru_cache(maxsize=1)
-def index() -> dict:
-    """The parsed ``index.json``: ``{"default": name, "policies": {name: provenance}}``."""
-    path = _directory() / "index.json"
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise CheckpointError(f"{path}: cannot read the index of shipped policies ({exc})") from exc
-
-
-def names() -> list[str]:
-    """Names of the shipped policies."""
-    return sorted(index()["policies"])
-
-
-def is_pretrained(spec) -> bool:
-    """True for ``pretrained`` and ``pretrained:<name>``."""
-    return isinstance(spec, str) and (spec == PREFIX or spec.startswith(PREFIX + ":"))
+__all__ = ["index", "is_pretrained", "names", "pretrained_path", "provenance"]
 
 
 def provenance(name: str | None = None) -> dict:
@@ -49,7 +27,7 @@ def provenance(name: str | None = None) -> dict:
     name = name or table["default"]
     if name not in table["policies"]:
         raise CheckpointError(f"checkpoint: pretrained:{name} is not a shipped policy; "
-                              f"choose one of {', '.join('pretrained:' + n for n in names())}")
+                              f"choose one of {policy_index.choices()}")
     return {"name": name, **table["policies"][name]}
 
 
@@ -62,7 +40,7 @@ def pretrained_path(spec: str) -> Path:
     """
     _, _, name = spec.partition(":")
     entry = provenance(name or None)
-    path = _directory() / entry["file"]
+    path = policy_index.directory() / entry["file"]
     if not path.is_file():
         raise CheckpointError(f"{path}: shipped policy {entry['name']!r} is missing from the installation")
     digest = _sha256(path)
