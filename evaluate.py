@@ -26,13 +26,15 @@ def main(cfg) -> None:
     from shapeverse_warp.evaluation import check_pretrained_physiology, run_evaluation
 
     def evaluate():
+        from shapeverse_warp.config import run_settings
         from shapeverse_warp.validation import validate_config
 
         if not cfg.checkpoint:
             raise ConfigError("checkpoint: missing; use `python evaluate.py checkpoint=PATH`")
         validate_config(cfg, "evaluate")
         check_pretrained_physiology(str(cfg.checkpoint), HydraConfig.get().runtime.choices.get("physiology"))
-        return run_evaluation(cfg, cfg.checkpoint, Path(HydraConfig.get().runtime.output_dir))
+        # the one typed settings tree of the run, passed down from here
+        return run_evaluation(run_settings(cfg), cfg.checkpoint, Path(HydraConfig.get().runtime.output_dir))
 
     result = guarded(evaluate)
     print(f"evaluation written: {result['outputs']}")

@@ -23,6 +23,7 @@ register()
 
 @hydra.main(version_base=None, config_path="conf", config_name="config")
 def main(cfg) -> None:
+    from shapeverse_warp.config import run_settings
     from shapeverse_warp.training import run_training
     from shapeverse_warp.validation import validate_config
 
@@ -30,11 +31,13 @@ def main(cfg) -> None:
 
     def prepare():
         validate_config(cfg, "train")
+        run = run_settings(cfg)  # the one typed settings tree of the run, passed down from here
         check_fresh_run_dir(cfg, run_dir)
         clear_previous_run(cfg, run_dir)
+        return run
 
-    guarded(prepare)
-    checkpoint = guarded(run_training, cfg, run_dir)
+    run = guarded(prepare)
+    checkpoint = guarded(run_training, run, run_dir)
     if checkpoint is not None:
         print(f"training finished: {checkpoint}")
 

@@ -91,15 +91,13 @@ def main() -> int:
     parser.add_argument("overrides", nargs="*", default=["+experiment=population"])
     args = parser.parse_args()
 
-    from omegaconf import OmegaConf
-
-    from shapeverse_warp.config import resolve_device
+    from shapeverse_warp.config import resolve_device, run_settings
     from shapeverse_warp.evaluation import WALKS_AT, phase_table, rollout_policy, start_phases
     from shapeverse_warp.rl.runner import OnPolicyRunner, resolve_checkpoint
-    from shapeverse_warp.training import build_env, init_source, settings
+    from shapeverse_warp.training import build_env, init_source
 
     started = time.time()
-    cfg = compose(list(args.overrides))
+    cfg = run_settings(compose(list(args.overrides)))
     device = resolve_device(cfg.train.device)
     run_dir = args.run_dir
     state_file = run_dir / "time_to_quality.json"
@@ -108,15 +106,15 @@ def main() -> int:
     env = build_env(cfg, device)
     resuming = (run_dir / "checkpoints" / "latest").is_file()
     init = None if resuming else init_source(cfg, device)
-    s = settings(cfg, finetune=init is not None)
-    runner = OnPolicyRunner(env, s["ppo"], log_dir=run_dir, device=env.device, seed=cfg.train.seed,
+    s = cfg.finetuned() if init is not None else cfg
+    runner = OnPolicyRunner(env, s.ppo, log_dir=run_dir, device=env.device, seed=cfg.train.seed,
                             progress_bar=False, keep_checkpoints=3)
     if resuming:
         runner.resume(run_dir)
     elif init is not None:
         runner.initialize(init)
 
-    specs = list(dict.fromkeys(OmegaConf.to_container(cfg.body.bodies, resolve=True)))
+    specs = list(dict.fromkeys(cfg.body.bodies))
     phases = start_phases(args.start_phases, 0)
     clip_names = list(env.library.names)
     per_clip = len(specs) * len(phases)

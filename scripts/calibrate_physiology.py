@@ -47,11 +47,12 @@ def compose(overrides: list[str]):
 
 def run(overrides: list[str], seconds: float, policy_name: str, device: str = "cpu") -> dict:
     """Roll the policy out and return torques (T, N, B, 3), limits (N, B), bodies, weights."""
+    from shapeverse_warp.config import run_settings
     from shapeverse_warp.evaluation import rollout_policy
     from shapeverse_warp.rl.runner import load_policy, resolve_checkpoint
     from shapeverse_warp.training import build_env
 
-    cfg = compose(overrides)
+    cfg = run_settings(compose(overrides))
     bodies = list(cfg.body.bodies)
     env = build_env(cfg, device, body_specs=bodies, num_envs=len(bodies), random_start=False,
                     max_episode_length=10**9, early_termination=False)

@@ -6,9 +6,9 @@ experiment files (``conf/experiment/*.yaml``, ``# @package _global_``) override 
 in hydra's ConfigStore as ``<group>/schema`` and are the base of each group's default file, so unknown
 keys and wrong types fail at composition with hydra's error naming the key.
 
-The sim, control, reward, env and ppo schemas are generated from the runtime settings classes of
-:mod:`shapeverse_warp.settings` (:func:`schema_of`), so a default lives in one place; :func:`settings`
-turns a composed config back into those classes.
+Every group's schema is generated from its runtime settings class in :mod:`shapeverse_warp.settings`
+(:func:`schema_of`), so a default lives in one place; :func:`run_settings` turns a composed config into the
+typed tree :class:`~shapeverse_warp.settings.RunSettings`, once, at the entry.
 """
 
 from __future__ import annotations
@@ -26,66 +26,19 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from shapeverse_warp.errors import ConfigError
-from shapeverse_warp.settings import ControlConfig, EnvConfig, PPOConfig, RewardConfig, SimConfig
-
-
-@dataclass
-class BodySchema:
-    """Which bodies the envs get. ``bodies``: preset names or dicts with keys among preset, betas, height,
-    mass, bmi, gender, name; env i gets ``bodies[i % len(bodies)]``. ``base``: the base body B (θ = 0).
-    ``random_count``: that many bodies drawn uniformly from the shape space (β0, β1 in ±``random_beta_max``,
-    male and female alternating, seeded by ``random_seed``) join ``bodies``; the listed bodies are repeated
-    so they keep ``preset_fraction`` of the envs (see :func:`shapeverse_warp.body.select.population_specs`).
-
-    Geometry of the simulated capsules (:func:`shapeverse_warp.body.tissue.adjust_geometry`): ``thigh_tissue``
-    [m per BMI unit above ``bmi_threshold``] of soft tissue on the thighs, so heavy thighs meet in the walk;
-    ``straighten_legs``: remove the fitted mesh's frontal leg splay (the clip's rest pose has the legs
-    straight down; the splay widened every reference step); ``rest_overlap``: ``per_body`` shrinks, in each
-    body alone, the capsules of a colliding pair that overlap at rest (the pair stays on everywhere), ``batch``
-    switches such a pair off in every world (the earlier behaviour); ``hip_abduction`` [degrees per BMI unit above
-    ``bmi_threshold``]: each leg turned outward at rest, the soft tissue between heavy thighs holding the knees
-    apart, so the reference a heavy body plays steps wider too (0: none).
-
-    ``random_space``: where the random bodies come from: ``betas`` (uniform in the β box above) or ``height_bmi``
-    (standing height uniform in ``random_height`` [m], BMI uniform in ``random_bmi`` [kg/m²], male and female
-    alternating: the supported adult range, corners included)."""
-
-    bodies: list[Any] = field(default_factory=lambda: ["base"])
-    base: Any = "base"
-    random_count: int = 0
-    random_beta_max: float = 3.0
-    random_seed: int = 0
-    random_space: str = "betas"
-    random_height: list[float] = field(default_factory=lambda: [1.55, 1.90])
-    random_bmi: list[float] = field(default_factory=lambda: [16.0, 45.0])
-    preset_fraction: float = 0.25
-    thigh_tissue: float = 0.003
-    bmi_threshold: float = 22.0
-    straighten_legs: bool = True
-    rest_overlap: str = "per_body"
-    hip_abduction: float = 0.1
-
-
-@dataclass
-class MotionSchema:
-    """Reference clip: an embedded name (walk, run) or a file path (AMASS .npz, .bvh, DeepMimic .txt/.json).
-
-    For files (null: detected; see docs/MOTION.md): ``unit`` (m, cm, mm, inch, cmu or metres per unit),
-    ``up`` / ``forward`` (the file's axes: x, y, z, -x, -y, -z), ``joint_map`` (a JSON/YAML file, or a
-    mapping, of {file joint: canonical body}). ``shapeverse_warp.motion.load_motion(cfg.motion)`` reads
-    them all. ``ground_contact``: auto | on | off, the per-body ground-contact cleanup of the reference
-    (auto: on for files and the run, off for the embedded walk the shipped policy tracks). ``clips``: a
-    motion library (a list of clip names or files, each loaded with these options) in place of ``clip``;
-    each env tracks one of them per episode, drawn at reset with ``weights`` (null: equal)."""
-
-    clip: str = "walk"
-    clips: Optional[list] = None  # noqa: UP045
-    weights: Optional[list] = None  # noqa: UP045
-    unit: Optional[str] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
-    up: Optional[str] = None  # noqa: UP045
-    forward: Optional[str] = None  # noqa: UP045
-    joint_map: Any = None
-    ground_contact: str = "auto"
+from shapeverse_warp.settings import (
+    BY_DEVICE,
+    BodyConfig,
+    ControlConfig,
+    EnvConfig,
+    ExportConfig,
+    MotionConfig,
+    PPOConfig,
+    RewardConfig,
+    RunSettings,
+    SimConfig,
+    TrainConfig,
+)
 
 
 def _omegaconf_type(annotation):
@@ -103,13 +56,20 @@ def _omegaconf_type(annotation):
     return annotation
 
 
-def schema_of(runtime_cls, name: str):
+def by_device(cuda_value, cpu_value) -> str:
+    """The interpolation that picks ``cuda_value`` on CUDA, ``cpu_value`` on the CPU (:func:`_by_device`)."""
+    return f"${{sv.by_device:${{train.device}},{cuda_value},{cpu_value}}}"
+
+
+def schema_of(runtime_cls, name: str, interpolations: dict | None = None):
     """A structured-config schema mirroring a runtime settings dataclass field for field, defaults
-    included, so the two can never disagree."""
+    included, so the two can never disagree; ``interpolations``: field -> the interpolation that is its
+    default in the composed config instead."""
     hints = typing.get_type_hints(runtime_cls)
     specs = []
     for f in dataclasses.fields(runtime_cls):
         value = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        value = (interpolations or {}).get(f.name, value)
         if isinstance(value, tuple):
             value = list(value)
         if isinstance(value, (list, dict)):
@@ -120,89 +80,15 @@ def schema_of(runtime_cls, name: str):
     return dataclasses.make_dataclass(name, specs)
 
 
+BodySchema = schema_of(BodyConfig, "BodySchema")
+MotionSchema = schema_of(MotionConfig, "MotionSchema")
 SimSchema = schema_of(SimConfig, "SimSchema")
 ControlSchema = schema_of(ControlConfig, "ControlSchema")
 RewardSchema = schema_of(RewardConfig, "RewardSchema")
 EnvSchema = schema_of(EnvConfig, "EnvSchema")
 PPOSchema = schema_of(PPOConfig, "PPOSchema")
-
-
-@dataclass
-class TrainSchema:
-    """Run settings. ``device``: auto (CUDA when Warp sees one, else CPU), cpu, cuda:0. ``num_envs``: envs
-    (per rank). ``resume``: false, true (latest checkpoint in the run directory) or a checkpoint path.
-    ``init``: where a fresh run's policy starts: ``auto`` (the shipped policy on the CPU, which cannot
-    learn a walk from scratch in minutes; from scratch on CUDA), ``scratch``, ``pretrained``,
-    ``pretrained:<name>`` or a checkpoint path. ``finetune``: ``ppo`` settings applied on top of the
-    group when the run starts from a trained policy (a KL-bounded update, so a small batch cannot undo
-    the walk). ``keep_checkpoints``: the newest checkpoints kept (plus the final one and the one
-    ``latest`` names); 0 keeps all. ``overwrite``: a run directory that already holds a run is refused
-    unless ``resume`` continues it or ``overwrite`` replaces it (its checkpoints, metrics, events and
-    evaluation are removed first). ``keep_best`` (with ``keep_best_start_phases``, ``keep_best_seconds``):
-    a run from a trained policy ends with ``checkpoints/best.pt``, the best of the start policy and its
-    checkpoints by a validation rollout, no worse than the start on any body (:mod:`shapeverse_warp.keep_best`)."""
-
-    max_iterations: int = 100
-    seed: int = 0
-    device: str = "auto"
-    num_envs: int = 8
-    resume: Any = False
-    save_interval: int = 10
-    distributed: bool = False
-    progress_bar: bool = True
-    evaluate_at_end: bool = True
-    init: str = "auto"
-    # A fine-tune's lr adapts to a small KL per minibatch and the update stops once KL(π_old‖π) exceeds
-    # max_kl (measured: with 16 envs and the fixed lr the shipped policy moves by KL 0.3-1.1 per iteration
-    # and stops walking within 60 iterations; docs/TRAINING.md).
-    finetune: dict[str, Any] = field(default_factory=lambda: {
-        "schedule": "adaptive", "desired_kl": 0.001, "min_learning_rate": 1.0e-7, "max_learning_rate": 5.0e-5,
-        "max_kl": 0.002})
-    keep_checkpoints: int = 5
-    overwrite: bool = False
-    # A run that starts from a trained policy ends with the best of it and its checkpoints, never worse than
-    # it on any listed body (shapeverse_warp/keep_best.py): each checkpoint is screened when saved on
-    # body.bodies from clip time 0 and keep_best_start_phases seeded phases for keep_best_seconds; the best
-    # is confirmed over the evaluation's start phases. false: the last checkpoint is the result.
-    keep_best: bool = True
-    keep_best_start_phases: int = 2
-    keep_best_seconds: float = 2.0
-
-
-@dataclass
-class ExportSchema:
-    """Outputs of evaluation: USD stage, preview PNG (and ``preview_gif``: the animated side view, preview.gif,
-    next to the filmstrip), biomechanics report. ``start_phases``: besides clip
-    time 0, each body is also rolled out from this many seeded random phases of the clip
-    (``phase_seed``); success is the fraction of all those rollouts that never terminate (the USD stage,
-    preview and report show the rollout from clip time 0). ``theta``: null (each body's shape θ) or
-    one value in [0, 1] for every body. ``theta_sweep``: θ values (e.g. [0, 0.25, 0.5, 0.75, 1]; [] none) at
-    which every body is also rolled out
-    (the θ study: ``theta_sweep.json``, ``theta_sweep.png`` and a report section). ``random_bodies``:
-    that many random bodies of the shape space (``random_seed``; a seed other than training's
-    ``body.random_seed`` gives bodies the policy never saw) are evaluated besides ``body.bodies``
-    (``body.random_count`` is for training only). ``body_set``: null, or a named evaluation set of bodies
-    (:data:`shapeverse_warp.body.sets.BODY_SETS`: ``bmi_sweep``, BMI 19–45 within each sex at one stature)
-    rolled out instead of ``body.bodies`` and the random bodies; the report then adds the set's section."""
-
-    usd: bool = True
-    usd_path: str = "rollout.usdc"
-    preview: bool = True
-    preview_gif: bool = True
-    report: bool = True
-    seconds: float = 6.0
-    settle_seconds: float = 1.0
-    character_spacing_m: float = 1.5
-    ghost: bool = True
-    # Five bodies x 9 starts x 6 s: 24 s of rollout, 42 s for the whole demo on a 2-core CPU (measured); the
-    # report pools the gait cycles of every start phase (≈ 26 per body at 6 s).
-    start_phases: int = 8
-    phase_seed: int = 0
-    theta: Optional[float] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
-    theta_sweep: list[float] = field(default_factory=list)
-    random_bodies: int = 0
-    random_seed: int = 1
-    body_set: Optional[str] = None  # noqa: UP045
+TrainSchema = schema_of(TrainConfig, "TrainSchema", {key: by_device(*values) for key, values in BY_DEVICE.items()})
+ExportSchema = schema_of(ExportConfig, "ExportSchema")
 
 
 @dataclass
@@ -284,39 +170,36 @@ def check_groups(cfg: DictConfig) -> None:
             raise ConfigError(f"{group}.{unknown[0]}: unknown key; {group} has {', '.join(sorted(known))}")
 
 
-def settings(cfg: DictConfig, finetune: bool = False) -> dict:
-    """Runtime settings objects from a composed config (ConfigError for a key no schema has); with
-    ``finetune``, ``train.finetune`` is applied on top of ``ppo``."""
+def run_settings(cfg: DictConfig) -> RunSettings:
+    """The typed settings tree of a composed config (ConfigError for a key no schema has). Called once, at the
+    entry (``train.py``, ``evaluate.py``, the early checkpoint check); everything below takes the tree. A run
+    from a trained policy uses :meth:`RunSettings.finetuned` (``train.finetune`` on top of ``ppo``)."""
     check_groups(cfg)
 
     def plain(node):
         return OmegaConf.to_container(node, resolve=True)
 
-    ppo = plain(cfg.ppo)
-    if finetune:
-        overrides = plain(cfg.train.finetune) or {}
-        unknown = sorted(set(overrides) - set(ppo))
-        if unknown:
-            raise ConfigError(f"train.finetune.{unknown[0]}: not a ppo setting; ppo has {', '.join(sorted(ppo))}")
-        ppo.update(overrides)
     reward = plain(cfg.reward)
-    finetune_overrides = overrides if finetune else {}
-    return {
-        "sim": SimConfig(**plain(cfg.sim)),
-        "control": ControlConfig(**plain(cfg.control)),
-        "reward": RewardConfig(**{**reward, "weights": tuple(reward["weights"]), "scales": tuple(reward["scales"])}),
-        "env": EnvConfig(**plain(cfg.env)),
-        "ppo": PPOConfig(**ppo),
-        "ppo_finetune": finetune_overrides,
-    }
+    return RunSettings(
+        body=BodyConfig(**plain(cfg.body)),
+        motion=MotionConfig(**plain(cfg.motion)),
+        sim=SimConfig(**plain(cfg.sim)),
+        control=ControlConfig(**plain(cfg.control)),
+        reward=RewardConfig(**{**reward, "weights": tuple(reward["weights"]), "scales": tuple(reward["scales"])}),
+        env=EnvConfig(**plain(cfg.env)),
+        ppo=PPOConfig(**plain(cfg.ppo)),
+        train=TrainConfig(**plain(cfg.train)),
+        export=ExportConfig(**plain(cfg.export)),
+        checkpoint=cfg.get("checkpoint"),
+    )
 
 
-def run_body_specs(cfg: DictConfig) -> list:
+def run_body_specs(run: RunSettings) -> list:
     """The bodies of a run: ``body.bodies`` plus ``body.random_count`` random ones."""
     from shapeverse_warp.body.select import population_specs
 
-    body = cfg.body
-    return population_specs(OmegaConf.to_container(body.bodies, resolve=True), int(body.random_count),
+    body = run.body
+    return population_specs(list(body.bodies), int(body.random_count),
                             float(body.random_beta_max), int(body.random_seed), float(body.preset_fraction),
                             **random_space(body))
 

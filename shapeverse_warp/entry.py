@@ -419,13 +419,13 @@ def check_checkpoint_fits(cfg, purpose: str) -> None:
     wanted = _checkpoints_to_read(cfg, purpose)
     if not wanted:
         return
-    from shapeverse_warp.config import settings
+    from shapeverse_warp.config import run_settings
     from shapeverse_warp.env.observation import policy_sizes
     from shapeverse_warp.errors import CheckpointError
     from shapeverse_warp.rl.checkpoints import ACTION_HINT, read_checkpoint, resolve_checkpoint
 
-    s = settings(cfg)
-    num_obs, num_actions = policy_sizes(s["env"], s["sim"])
+    run = run_settings(cfg)
+    num_obs, num_actions = policy_sizes(run.env, run.sim)
     for setting, spec, exact in wanted:
         path = resolve_checkpoint(spec)
         data = read_checkpoint(path, "cpu")

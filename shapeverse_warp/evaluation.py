@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
 
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.select import random_specs
@@ -32,6 +31,7 @@ from shapeverse_warp.io.atomic import atomic_write_text
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.maths import quat_rotate
 from shapeverse_warp.outputs import RunLock, check_outputs, inside
+from shapeverse_warp.settings import RunSettings
 
 log = logging.getLogger("shapeverse_warp")
 
@@ -257,7 +257,7 @@ def clip_time_0_label(clip: str, table: dict, phase_count: int, max_bodies: int 
     return lines
 
 
-def _base_reference(env, cfg: DictConfig) -> Rollout:
+def _base_reference(env, cfg: RunSettings) -> Rollout:
     """The base body's retargeted clip (the first body when none is called "base"), long enough for the
     report's reference gait cycles."""
     names = list(env.bodies.names)
@@ -265,7 +265,7 @@ def _base_reference(env, cfg: DictConfig) -> Rollout:
                              max(cfg.export.seconds, REFERENCE_CLIP_REPEATS * env.reference.duration))
 
 
-def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictConfig, report) -> dict:
+def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: RunSettings, report) -> dict:
     """Every body at each θ of ``sweep``: ``theta_sweep.json``/``.png`` and a section appended to the
     report (when there is one)."""
     from shapeverse_warp.analysis.plots import plot_gait_cycle
@@ -322,7 +322,7 @@ def _own_file(out_dir: Path, name) -> Path | None:
     return path
 
 
-def _remove_stale_outputs(out_dir: Path, cfg: DictConfig) -> list[Path]:
+def _remove_stale_outputs(out_dir: Path, cfg: RunSettings) -> list[Path]:
     """Deletes what an earlier evaluation into ``out_dir`` wrote and this one will not rewrite (USD, preview,
     report, θ study switched off), so the directory describes one evaluation only. Returns what it deleted.
 
@@ -366,7 +366,7 @@ def _remove_stale_outputs(out_dir: Path, cfg: DictConfig) -> list[Path]:
     return removed
 
 
-def _evaluation_inputs(cfg: DictConfig, checkpoint) -> dict:
+def _evaluation_inputs(cfg: RunSettings, checkpoint) -> dict:
     """The files an evaluation reads: none of its outputs may be one of them."""
     inputs = {"checkpoint": checkpoint}
     motion = cfg.get("motion") or {}
@@ -377,7 +377,7 @@ def _evaluation_inputs(cfg: DictConfig, checkpoint) -> dict:
     return inputs
 
 
-def _check_evaluation_outputs(cfg: DictConfig, checkpoint, out_dir: Path) -> None:
+def _check_evaluation_outputs(cfg: RunSettings, checkpoint, out_dir: Path) -> None:
     """Refuse an evaluation whose outputs (``export.usd_path`` and the fixed names in ``out_dir``) would write
     over one of its inputs (the checkpoint, the motion file)."""
     from shapeverse_warp.analysis.report import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
@@ -406,8 +406,8 @@ def _run_locks(out_dir: Path) -> list:
     return locks
 
 
-def run_evaluation(cfg: DictConfig, checkpoint, out_dir) -> dict:
-    """Evaluate ``checkpoint`` on every body of ``cfg``; write USD, preview, report and
+def run_evaluation(cfg: RunSettings, checkpoint, out_dir) -> dict:
+    """Evaluate ``checkpoint`` on every body of the run settings ``cfg``; write USD, preview, report and
     ``evaluation.json`` into ``out_dir``. Returns the checkpoint, bodies, per-body table and outputs."""
     out_dir = Path(out_dir)
     with contextlib.ExitStack() as locks:
@@ -422,7 +422,7 @@ def clip_directory(clip) -> str:
     return Path(str(clip)).stem or str(clip)
 
 
-def _evaluate(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
+def _evaluate(cfg: RunSettings, checkpoint, out_dir: Path) -> dict:
     """:func:`run_evaluation` with the run directory locked. A motion library (``motion.clips``) is evaluated
     clip by clip, each clip as a one-clip evaluation into ``out_dir/<clip>/`` (stage, preview, report and its
     own evaluation.json); ``out_dir/evaluation.json`` then holds every clip's table (``clips``) and one row
@@ -448,7 +448,7 @@ def _evaluate(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
     return {**summary, "bodies": list(table), "table": table, "outputs": outputs}
 
 
-def _one_clip(cfg: DictConfig, clip: str) -> DictConfig:
+def _one_clip(cfg: RunSettings, clip: str) -> RunSettings:
     """``cfg`` with the motion library replaced by its one clip ``clip``."""
     import copy
 
@@ -475,7 +475,7 @@ def check_pretrained_physiology(checkpoint: str, physiology: str | None) -> None
                           "to evaluate it under another physiology")
 
 
-def _evaluate_clip(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
+def _evaluate_clip(cfg: RunSettings, checkpoint, out_dir: Path) -> dict:
     """One clip's evaluation into ``out_dir``."""
     from shapeverse_warp.env.factory import build_env
     from shapeverse_warp.rl.runner import load_policy, resolve_checkpoint
@@ -484,7 +484,7 @@ def _evaluate_clip(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
     checkpoint = resolve_checkpoint(checkpoint)
     _check_evaluation_outputs(cfg, checkpoint, out_dir)
     policy, _, meta = load_policy(checkpoint, device="cuda:0" if device.startswith("cuda") else "cpu")
-    specs = _unique_specs(list(OmegaConf.to_container(cfg.body.bodies, resolve=True))
+    specs = _unique_specs(list(cfg.body.bodies)
                           + random_specs(int(cfg.export.random_bodies), float(cfg.body.random_beta_max),
                                          int(cfg.export.random_seed), **random_space(cfg.body)))
     if cfg.export.get("body_set"):  # a named evaluation set (body/sets.py) instead of the experiment's bodies

@@ -32,9 +32,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
 
 from shapeverse_warp.io.atomic import atomic_write_text
+from shapeverse_warp.settings import RunSettings
 
 log = logging.getLogger("shapeverse_warp")
 
@@ -80,7 +80,7 @@ def before_after_lines(before: dict, after: dict) -> list[str]:
 class Validator:
     """Deterministic rollouts of checkpoints on a fixed set of bodies and start phases (one env, reused)."""
 
-    def __init__(self, cfg: DictConfig, device: str, specs: list, phases: np.ndarray, seconds: float,
+    def __init__(self, cfg: RunSettings, device: str, specs: list, phases: np.ndarray, seconds: float,
                  label: str):
         from shapeverse_warp.env.factory import build_env
         from shapeverse_warp.progress import heartbeat
@@ -129,18 +129,18 @@ def _rng_untouched(device: str):
             random.setstate(python_state)
 
 
-def validation_specs(cfg: DictConfig) -> list:
+def validation_specs(cfg: RunSettings) -> list:
     """The run's listed bodies (``body.bodies``, duplicates removed): the bodies the closing evaluation rolls
     out (without ``export.random_bodies``)."""
     from shapeverse_warp.evaluation import _unique_specs
 
-    return _unique_specs(list(OmegaConf.to_container(cfg.body.bodies, resolve=True)))
+    return _unique_specs(list(cfg.body.bodies))
 
 
 class KeepBest:
     """Screens the start policy and each saved checkpoint; :meth:`finish` confirms and writes the result."""
 
-    def __init__(self, cfg: DictConfig, device: str, start: Path, checkpoint_dir: Path):
+    def __init__(self, cfg: RunSettings, device: str, start: Path, checkpoint_dir: Path):
         from shapeverse_warp.evaluation import start_phases
 
         self.cfg, self.device = cfg, device

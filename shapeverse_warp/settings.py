@@ -1,6 +1,8 @@
-"""Runtime settings: one dataclass per configuration group, with every default.
+"""Runtime settings: one dataclass per configuration group, with every default, and :class:`RunSettings`, the
+tree of all of them that the entry builds once from the composed hydra config and passes down.
 
-The one home of the settings' schemas and defaults. The implementations (``sim.world``, ``env``, ``rl``)
+The one home of the settings' schemas and defaults (every group's: body, motion, sim, control, reward, env,
+ppo, train, export). The implementations (``sim.world``, ``env``, ``rl``)
 import their settings from here, and the hydra schemas (:mod:`shapeverse_warp.config`) are generated from
 these classes, so a default lives in one place. Nothing here imports an implementation. The range rules of
 every field live in :mod:`shapeverse_warp.validation` (which names the config key in its errors); the
@@ -10,6 +12,7 @@ every field live in :mod:`shapeverse_warp.validation` (which names the config ke
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from shapeverse_warp.joint_tables import (  # noqa: F401 (the tables' defaults, under the names callers use)
     DEFAULT_EFFORT_WEIGHTS,
@@ -22,8 +25,16 @@ from shapeverse_warp.joint_tables import (  # noqa: F401 (the tables' defaults, 
 from shapeverse_warp.validation import check_field, check_settings
 
 
+class _Group:
+    """Read like the DictConfig group it is built from: ``group.get(key, default)`` as well as attributes."""
+
+    def get(self, key: str, default=None):
+        return getattr(self, key, default)
+
+
+
 @dataclass
-class SimConfig:
+class SimConfig(_Group):
     """Physics settings (hydra group ``sim``).
 
     Attributes:
@@ -78,7 +89,7 @@ class SimConfig:
 
 
 @dataclass
-class ControlConfig:
+class ControlConfig(_Group):
     """PD control settings (hydra group ``control``).
 
     Attributes:
@@ -144,7 +155,7 @@ class ControlConfig:
 
 
 @dataclass
-class RewardConfig:
+class RewardConfig(_Group):
     """Reward settings (hydra group ``reward``).
 
     Attributes:
@@ -220,7 +231,7 @@ class RewardConfig:
 
 
 @dataclass
-class EnvConfig:
+class EnvConfig(_Group):
     """Environment settings (hydra group ``env``).
 
     Attributes:
@@ -275,7 +286,7 @@ class EnvConfig:
 
 
 @dataclass
-class PPOConfig:
+class PPOConfig(_Group):
     """Every PPO hyperparameter (the schema of the hydra ``ppo`` group).
 
     Attributes:
@@ -353,3 +364,188 @@ class PPOConfig:
         """Raises ConfigError naming the first field out of range (:data:`shapeverse_warp.validation.RULES`,
         and ``min_learning_rate <= max_learning_rate``); returns self."""
         return check_settings("ppo", self)
+
+
+@dataclass
+class BodyConfig(_Group):
+    """Which bodies the envs get (hydra group ``body``). ``bodies``: preset names or dicts with keys among
+    preset, betas, height, mass, bmi, gender, name; env i gets ``bodies[i % len(bodies)]``. ``base``: the base
+    body B (θ = 0).
+    ``random_count``: that many bodies drawn uniformly from the shape space (β0, β1 in ±``random_beta_max``,
+    male and female alternating, seeded by ``random_seed``) join ``bodies``; the listed bodies are repeated
+    so they keep ``preset_fraction`` of the envs (see :func:`shapeverse_warp.body.select.population_specs`).
+
+    Geometry of the simulated capsules (:func:`shapeverse_warp.body.tissue.adjust_geometry`): ``thigh_tissue``
+    [m per BMI unit above ``bmi_threshold``] of soft tissue on the thighs, so heavy thighs meet in the walk;
+    ``straighten_legs``: remove the fitted mesh's frontal leg splay (the clip's rest pose has the legs
+    straight down; the splay widened every reference step); ``rest_overlap``: ``per_body`` shrinks, in each
+    body alone, the capsules of a colliding pair that overlap at rest (the pair stays on everywhere), ``batch``
+    switches such a pair off in every world (the earlier behaviour); ``hip_abduction`` [degrees per BMI unit above
+    ``bmi_threshold``]: each leg turned outward at rest, the soft tissue between heavy thighs holding the knees
+    apart, so the reference a heavy body plays steps wider too (0: none).
+
+    ``random_space``: where the random bodies come from: ``betas`` (uniform in the β box above) or ``height_bmi``
+    (standing height uniform in ``random_height`` [m], BMI uniform in ``random_bmi`` [kg/m²], male and female
+    alternating: the supported adult range, corners included)."""
+
+    bodies: list[Any] = field(default_factory=lambda: ["base"])
+    base: Any = "base"
+    random_count: int = 0
+    random_beta_max: float = 3.0
+    random_seed: int = 0
+    random_space: str = "betas"
+    random_height: list[float] = field(default_factory=lambda: [1.55, 1.90])
+    random_bmi: list[float] = field(default_factory=lambda: [16.0, 45.0])
+    preset_fraction: float = 0.25
+    thigh_tissue: float = 0.003
+    bmi_threshold: float = 22.0
+    straighten_legs: bool = True
+    rest_overlap: str = "per_body"
+    hip_abduction: float = 0.1
+
+
+@dataclass
+class MotionConfig(_Group):
+    """Reference clip (hydra group ``motion``): an embedded name (walk, run) or a file path (AMASS .npz, .bvh,
+    DeepMimic .txt/.json).
+
+    For files (null: detected; see docs/MOTION.md): ``unit`` (m, cm, mm, inch, cmu or metres per unit),
+    ``up`` / ``forward`` (the file's axes: x, y, z, -x, -y, -z), ``joint_map`` (a JSON/YAML file, or a
+    mapping, of {file joint: canonical body}). ``shapeverse_warp.motion.load_motion(cfg.motion)`` reads
+    them all. ``ground_contact``: auto | on | off, the per-body ground-contact cleanup of the reference
+    (auto: on for files and the run, off for the embedded walk the shipped policy tracks). ``clips``: a
+    motion library (a list of clip names or files, each loaded with these options) in place of ``clip``;
+    each env tracks one of them per episode, drawn at reset with ``weights`` (null: equal)."""
+
+    clip: str = "walk"
+    clips: list | None = None
+    weights: list | None = None
+    unit: str | None = None
+    up: str | None = None
+    forward: str | None = None
+    joint_map: Any = None
+    ground_contact: str = "auto"
+
+
+BY_DEVICE = {"num_envs": (4096, 16), "max_iterations": (1500, 150), "save_interval": (50, 10)}
+"""``train`` fields whose value follows the device: (CUDA value, CPU value); a few envs and a short run on a
+2-core CPU. :class:`TrainConfig`'s defaults are the CPU values."""
+
+
+@dataclass
+class TrainConfig(_Group):
+    """Run settings (hydra group ``train``). ``device``: auto (CUDA when Warp sees one, else CPU), cpu, cuda:0.
+    ``num_envs``: envs (per rank). ``resume``: false, true (latest checkpoint in the run directory) or a
+    checkpoint path.
+    ``init``: where a fresh run's policy starts: ``auto`` (the shipped policy on the CPU, which cannot
+    learn a walk from scratch in minutes; from scratch on CUDA), ``scratch``, ``pretrained``,
+    ``pretrained:<name>`` or a checkpoint path. ``finetune``: ``ppo`` settings applied on top of the
+    group when the run starts from a trained policy (a KL-bounded update, so a small batch cannot undo
+    the walk). ``keep_checkpoints``: the newest checkpoints kept (plus the final one and the one
+    ``latest`` names); 0 keeps all. ``overwrite``: a run directory that already holds a run is refused
+    unless ``resume`` continues it or ``overwrite`` replaces it (its checkpoints, metrics, events and
+    evaluation are removed first). ``keep_best`` (with ``keep_best_start_phases``, ``keep_best_seconds``):
+    a run from a trained policy ends with ``checkpoints/best.pt``, the best of the start policy and its
+    checkpoints by a validation rollout, no worse than the start on any body (:mod:`shapeverse_warp.keep_best`).
+
+    ``num_envs``, ``max_iterations`` and ``save_interval`` follow the device (:data:`BY_DEVICE`: CUDA value,
+    CPU value); the defaults here are the CPU values, which the hydra schema turns into
+    ``${sv.by_device:${train.device},CUDA,CPU}``."""
+
+    max_iterations: int = 150
+    seed: int = 0
+    device: str = "auto"
+    num_envs: int = 16
+    resume: Any = False
+    save_interval: int = 10
+    distributed: bool = False
+    progress_bar: bool = True
+    evaluate_at_end: bool = True
+    init: str = "auto"
+    # A fine-tune's lr adapts to a small KL per minibatch and the update stops once KL(π_old‖π) exceeds
+    # max_kl (measured: with 16 envs and the fixed lr the shipped policy moves by KL 0.3-1.1 per iteration
+    # and stops walking within 60 iterations; docs/TRAINING.md).
+    finetune: dict[str, Any] = field(default_factory=lambda: {
+        "schedule": "adaptive", "desired_kl": 0.001, "min_learning_rate": 1.0e-7, "max_learning_rate": 5.0e-5,
+        "max_kl": 0.002})
+    keep_checkpoints: int = 5
+    overwrite: bool = False
+    # A run that starts from a trained policy ends with the best of it and its checkpoints, never worse than
+    # it on any listed body (shapeverse_warp/keep_best.py): each checkpoint is screened when saved on
+    # body.bodies from clip time 0 and keep_best_start_phases seeded phases for keep_best_seconds; the best
+    # is confirmed over the evaluation's start phases. false: the last checkpoint is the result.
+    keep_best: bool = True
+    keep_best_start_phases: int = 2
+    keep_best_seconds: float = 2.0
+
+
+@dataclass
+class ExportConfig(_Group):
+    """Outputs of evaluation (hydra group ``export``): USD stage, preview PNG (and ``preview_gif``: the animated
+    side view, preview.gif, next to the filmstrip), biomechanics report. ``start_phases``: besides clip
+    time 0, each body is also rolled out from this many seeded random phases of the clip
+    (``phase_seed``); success is the fraction of all those rollouts that never terminate (the USD stage,
+    preview and report show the rollout from clip time 0). ``theta``: null (each body's shape θ) or
+    one value in [0, 1] for every body. ``theta_sweep``: θ values (e.g. [0, 0.25, 0.5, 0.75, 1]; [] none) at
+    which every body is also rolled out
+    (the θ study: ``theta_sweep.json``, ``theta_sweep.png`` and a report section). ``random_bodies``:
+    that many random bodies of the shape space (``random_seed``; a seed other than training's
+    ``body.random_seed`` gives bodies the policy never saw) are evaluated besides ``body.bodies``
+    (``body.random_count`` is for training only). ``body_set``: null, or a named evaluation set of bodies
+    (:data:`shapeverse_warp.body.sets.BODY_SETS`: ``bmi_sweep``, BMI 19–45 within each sex at one stature)
+    rolled out instead of ``body.bodies`` and the random bodies; the report then adds the set's section."""
+
+    usd: bool = True
+    usd_path: str = "rollout.usdc"
+    preview: bool = True
+    preview_gif: bool = True
+    report: bool = True
+    seconds: float = 6.0
+    settle_seconds: float = 1.0
+    character_spacing_m: float = 1.5
+    ghost: bool = True
+    # Five bodies x 9 starts x 6 s: 24 s of rollout, 42 s for the whole demo on a 2-core CPU (measured); the
+    # report pools the gait cycles of every start phase (≈ 26 per body at 6 s).
+    start_phases: int = 8
+    phase_seed: int = 0
+    theta: float | None = None
+    theta_sweep: list[float] = field(default_factory=list)
+    random_bodies: int = 0
+    random_seed: int = 1
+    body_set: str | None = None
+
+
+@dataclass
+class RunSettings(_Group):
+    """Every settings group of a run, typed: built once at the entry from the composed hydra config
+    (:func:`shapeverse_warp.config.run_settings`) and passed down to the env factory, training and evaluation.
+
+    ``ppo_finetune``: the ``train.finetune`` overrides applied to ``ppo`` (empty unless :meth:`finetuned`)."""
+
+    body: BodyConfig = field(default_factory=BodyConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    export: ExportConfig = field(default_factory=ExportConfig)
+    checkpoint: str | None = None
+    ppo_finetune: dict = field(default_factory=dict)
+
+    def finetuned(self) -> RunSettings:
+        """A copy whose ``ppo`` has ``train.finetune`` applied on top (a run from a trained policy).
+
+        Raises:
+            ConfigError: a ``train.finetune`` key that is not a ppo setting, or a value out of its range
+                (the ``train.finetune`` rule of :data:`shapeverse_warp.validation.RULES`).
+        """
+        import copy
+        import dataclasses
+
+        overrides = dict(self.train.finetune or {})
+        check_field("train", "finetune", overrides)
+        known = [f.name for f in dataclasses.fields(PPOConfig)]
+        ppo = PPOConfig(**{**{name: copy.deepcopy(getattr(self.ppo, name)) for name in known}, **overrides})
+        return dataclasses.replace(self, ppo=ppo, ppo_finetune=overrides)

@@ -36,12 +36,20 @@ def _plain(value):
     return value
 
 
+SETTINGS_GROUPS = ("sim", "control", "reward", "env", "ppo", "ppo_finetune")
+"""The groups of the settings tree the snapshot holds (body, motion, train and export are in its ``config``)."""
+
+
+def _settings(run) -> dict:
+    return {group: _plain(getattr(run, group)) for group in SETTINGS_GROUPS}
+
+
 def snapshot() -> dict:
     """{case: {device: {"config": resolved config, "settings": ..., "settings_finetune": ...}}}."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from shapeverse_warp.config import register, settings
+    from shapeverse_warp.config import register, run_settings
 
     register()
     result = {}
@@ -50,10 +58,11 @@ def snapshot() -> dict:
             result[name] = {}
             for device in DEVICES:
                 cfg = compose(config_name="config", overrides=[*overrides, f"train.device={device}"])
+                run = run_settings(cfg)
                 result[name][device] = {
                     "config": OmegaConf.to_container(cfg, resolve=True),
-                    "settings": _plain(settings(cfg)),
-                    "settings_finetune": _plain(settings(cfg, finetune=True)),
+                    "settings": _settings(run),
+                    "settings_finetune": _settings(run.finetuned()),
                 }
     return result
 

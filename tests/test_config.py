@@ -52,10 +52,10 @@ def test_every_experiment_composes(name):
     plain = OmegaConf.to_container(cfg, resolve=True)
     assert plain["env"]["num_envs"] == plain["train"]["num_envs"] == 16
     # Every group builds its runtime settings object.
-    from shapeverse_warp.training import settings
+    from shapeverse_warp.config import run_settings
 
-    s = settings(cfg)
-    assert isinstance(s["sim"], SimConfig) and isinstance(s["ppo"], PPOConfig)
+    s = run_settings(cfg)
+    assert isinstance(s.sim, SimConfig) and isinstance(s.ppo, PPOConfig)
 
 
 def test_sizes_follow_the_device():

@@ -1,4 +1,4 @@
-"""One source for every default: the settings dataclasses (and the hydra-only schemas of config.py).
+"""One source for every default: the settings dataclasses of settings.py (config.py's schemas are generated from them).
 
 The YAML group files hold only hydra wiring (interpolations) and what a non-default group option changes, so a
 Python user of the API and a hydra user of ``train.py`` get the same run. Three checks:
@@ -23,7 +23,17 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from shapeverse_warp.config import GROUPS, register
-from shapeverse_warp.settings import ControlConfig, EnvConfig, PPOConfig, RewardConfig, SimConfig
+from shapeverse_warp.settings import (
+    BodyConfig,
+    ControlConfig,
+    EnvConfig,
+    ExportConfig,
+    MotionConfig,
+    PPOConfig,
+    RewardConfig,
+    SimConfig,
+    TrainConfig,
+)
 
 SNAPSHOT = Path(__file__).parent / "data" / "composed_settings.json"
 
@@ -33,9 +43,11 @@ WIRING = {
               "max_iterations": "${sv.by_device:${train.device},1500,150}",
               "save_interval": "${sv.by_device:${train.device},50,10}"},
 }
-"""group -> key -> the interpolation a group's default file may hold (sizes and seeds that follow the run's)."""
+"""group -> key -> the interpolation a group's default file (or, for ``train``, its schema) holds: sizes and seeds
+that follow the run's."""
 
-RUNTIME = {"sim": SimConfig, "control": ControlConfig, "reward": RewardConfig, "env": EnvConfig, "ppo": PPOConfig}
+RUNTIME = {"body": BodyConfig, "motion": MotionConfig, "sim": SimConfig, "control": ControlConfig,
+           "reward": RewardConfig, "env": EnvConfig, "ppo": PPOConfig, "train": TrainConfig, "export": ExportConfig}
 
 
 def _differences(expected, got, where=""):
@@ -114,18 +126,18 @@ def test_no_group_file_restates_a_default(path):
 
 @pytest.mark.parametrize("device", DEVICES)
 def test_the_default_run_is_the_dataclass_defaults(device):
-    from shapeverse_warp.config import settings
+    from shapeverse_warp.config import run_settings
 
     register()
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
         cfg = compose(config_name="config", overrides=[f"train.device={device}"])
-    composed = settings(cfg)
+    composed = run_settings(cfg)
     for group, runtime in RUNTIME.items():
         default = runtime()
         for f in dataclasses.fields(runtime):
-            if f.name in WIRING.get(group, {}):
+            if f.name in WIRING.get(group, {}) or (group, f.name) == ("train", "device"):  # the override above
                 continue
-            got, expected = getattr(composed[group], f.name), getattr(default, f.name)
+            got, expected = getattr(getattr(composed, group), f.name), getattr(default, f.name)
             # (a composed tuple field arrives as a list: OmegaConf has no tuples)
             assert (list(got) if isinstance(got, tuple) else got) == (
                 list(expected) if isinstance(expected, tuple) else expected), f"{group}.{f.name}"
@@ -135,3 +147,19 @@ def test_the_default_run_is_the_dataclass_defaults(device):
         for key, value in defaults.items():
             if key not in WIRING.get(group, {}) and (group, key) != ("train", "device"):  # the override above
                 assert plain[group][key] == value, f"{group}.{key}"
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_the_sizes_that_follow_the_device_have_one_table(device):
+    """``train.num_envs``, ``max_iterations`` and ``save_interval`` come from ``settings.BY_DEVICE`` alone: the
+    CUDA value on CUDA, the CPU value (``TrainConfig``'s own default) on the CPU."""
+    from shapeverse_warp.config import run_settings
+    from shapeverse_warp.settings import BY_DEVICE
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        cfg = compose(config_name="config", overrides=[f"train.device={device}"])
+    train = run_settings(cfg).train
+    for key, (cuda, cpu) in BY_DEVICE.items():
+        assert getattr(train, key) == (cuda if device.startswith("cuda") else cpu), key
+        assert getattr(TrainConfig(), key) == cpu, key

@@ -316,13 +316,13 @@ def test_re_evaluation_removes_outputs_it_does_not_rewrite(tmp_path):
 
     from hydra import compose, initialize_config_dir
 
-    from shapeverse_warp.config import register
+    from shapeverse_warp.config import register, run_settings
     from shapeverse_warp.evaluation import _remove_stale_outputs
 
     conf = Path(__file__).resolve().parent.parent / "conf"
     register()
     with initialize_config_dir(config_dir=str(conf), version_base=None):
-        cfg = compose(config_name="config", overrides=["export.usd=false", "train.device=cpu"])
+        cfg = run_settings(compose(config_name="config", overrides=["export.usd=false", "train.device=cpu"]))
     earlier = ["rollout.usdc", "preview.png", "report.md", "theta_sweep.json", "theta_sweep.png",
                "gait_cycle_theta_0.png", "gait_cycle_theta_1.png", "metrics.json", "policy.pt"]
     for name in earlier:

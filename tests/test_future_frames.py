@@ -12,7 +12,7 @@ import warp as wp
 from hydra import compose, initialize_config_dir
 
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.config import register, settings
+from shapeverse_warp.config import register, run_settings
 from shapeverse_warp.env.factory import make_env
 from shapeverse_warp.env.imitation_env import EnvConfig
 from shapeverse_warp.errors import ConfigError
@@ -246,5 +246,5 @@ def test_future_frames_rule_and_env_refuse_non_integers(value):
 def test_valid_future_frames_compose_and_reach_the_env_settings():
     cfg = _compose(["train.device=cpu", "env.future_frames=[2,4,30]"])
     validate_config(cfg)
-    assert settings(cfg)["env"].future_frames == [2, 4, 30]
+    assert run_settings(cfg).env.future_frames == [2, 4, 30]
     validate_config(_compose(["train.device=cpu"]))

@@ -323,8 +323,7 @@ def test_lever_fields_accept_booleans_only(name):
 def test_lever_fields_compose_from_hydra():
     from hydra import compose, initialize_config_dir
 
-    from shapeverse_warp.config import register
-    from shapeverse_warp.training import settings
+    from shapeverse_warp.config import register, run_settings
     from shapeverse_warp.validation import validate_config
 
     conf = Path(__file__).resolve().parents[1] / "conf"
@@ -334,5 +333,5 @@ def test_lever_fields_compose_from_hydra():
         switched = compose(config_name="config", overrides=["train.device=cpu"]
                            + [f"ppo.{name}=true" for name in LEVERS])
     validate_config(switched)
-    assert [getattr(settings(default)["ppo"], name) for name in LEVERS] == [False, False, False]
-    assert [getattr(settings(switched)["ppo"], name) for name in LEVERS] == [True, True, True]
+    assert [getattr(run_settings(default).ppo, name) for name in LEVERS] == [False, False, False]
+    assert [getattr(run_settings(switched).ppo, name) for name in LEVERS] == [True, True, True]

@@ -16,7 +16,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.config import register, settings
+from shapeverse_warp.config import register, run_settings
 from shapeverse_warp.env.factory import make_env
 from shapeverse_warp.env.imitation_env import REWARD_TERMS, EnvConfig
 from shapeverse_warp.errors import ConfigError
@@ -222,10 +222,10 @@ def test_physiology_group_sets_every_switch(extra, want):
     cfg = _compose(["+experiment=population", "train.device=cpu", *extra])
     validate_config(cfg)
     assert {key: _value(cfg, key) for key in want} == want
-    s = settings(cfg)
-    assert s["control"].strength == want["control.strength"]
-    assert s["env"].timing == want["env.timing"]
-    assert s["reward"].energy == want["reward.energy"]
+    s = run_settings(cfg)
+    assert s.control.strength == want["control.strength"]
+    assert s.env.timing == want["env.timing"]
+    assert s.reward.energy == want["reward.energy"]
 
 
 @pytest.mark.parametrize("override, field", [
@@ -301,7 +301,7 @@ def test_shape_physiology_switches_on_its_parts():
     cfg = _compose(["+experiment=range", "physiology=shape", "train.device=cpu"])
     validate_config(cfg)
     assert {key: _value(cfg, key) for key in MUSCLE} == MUSCLE
-    s = settings(cfg)
+    s = run_settings(cfg)
     assert cfg.body.hip_abduction > 0 and cfg.body.random_space == "height_bmi"
-    assert s["control"].strength_bmi_loss["knee"] > 0
-    assert s["reward"].effort_per == "metre" and s["reward"].timing_theta is True
+    assert s.control.strength_bmi_loss["knee"] > 0
+    assert s.reward.effort_per == "metre" and s.reward.timing_theta is True

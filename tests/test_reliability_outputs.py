@@ -17,7 +17,6 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_motion_conventions import write_walk_bvh  # noqa: E402
@@ -140,7 +139,9 @@ def test_check_output_path_unit(tmp_path):
 def _export_cfg(**export):
     base = {"usd": False, "usd_path": "rollout.usdc", "preview": True, "preview_gif": True, "report": True,
             "theta_sweep": []}
-    return OmegaConf.create({"export": {**base, **export}})
+    from shapeverse_warp.settings import ExportConfig, RunSettings
+
+    return RunSettings(export=ExportConfig(**{**base, **export}))
 
 
 def test_cleanup_never_deletes_a_user_file_named_by_usd_path_outside_the_run_dir(tmp_path):
@@ -241,7 +242,9 @@ def test_training_and_evaluation_refuse_a_locked_run_dir(holder):
 
     proc, run_dir = holder
     (run_dir / "checkpoints").mkdir()
-    cfg = OmegaConf.create({"train": {"max_iterations": 1}})
+    from shapeverse_warp.settings import RunSettings, TrainConfig
+
+    cfg = RunSettings(train=TrainConfig(max_iterations=1))
     with pytest.raises(RunLockedError, match=f"pid {proc.pid}"):
         run_training(cfg, run_dir)
     with pytest.raises(RunLockedError, match=f"pid {proc.pid}"):

@@ -21,7 +21,7 @@ from hydra import compose, initialize_config_dir
 
 from shapeverse_warp import policy_index
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.config import register
+from shapeverse_warp.config import register, run_settings
 from shapeverse_warp.errors import CheckpointError
 from shapeverse_warp.evaluation import rollout_policy
 from shapeverse_warp.rl import pretrained
@@ -71,7 +71,7 @@ def _compose(overrides, physiology: str = "muscle"):
 
 def _rollout(experiment: str, policy_name: str, bodies: list[str], overrides=()):
     cfg = _compose([f"+experiment={experiment}", "train.device=cpu", *overrides], _physiology(policy_name))
-    env = build_env(cfg, "cpu", body_specs=bodies, num_envs=len(bodies) * len(PHASES), random_start=False,
+    env = build_env(run_settings(cfg), "cpu", body_specs=bodies, num_envs=len(bodies) * len(PHASES), random_start=False,
                     max_episode_length=10**9)
     env.set_start_phases(np.repeat(PHASES, len(bodies)))
     env.set_theta(env.theta_np.copy())  # each body's shape θ, not sampled
@@ -178,7 +178,8 @@ def test_the_guard_fails_when_the_action_layout_changes():
     lost within a second, and the check says so."""
     cfg = _compose(["+experiment=population", "train.device=cpu", "control.action_scale=1.0"],
                    _physiology("pretrained"))
-    env = build_env(cfg, "cpu", body_specs=BODIES[:1], num_envs=1, random_start=False, max_episode_length=10**9)
+    env = build_env(run_settings(cfg), "cpu", body_specs=BODIES[:1], num_envs=1, random_start=False,
+                    max_episode_length=10**9)
     policy, _, _ = load_policy(resolve_checkpoint("pretrained"), device="cpu")
     rollout = rollout_policy(env, policy, int(round(2.0 / env.frame_dt)))
     assert rollout.done[:, 0].any(), "a doubled action scale should make the shipped policy fall"

@@ -2,21 +2,22 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import warnings
 from functools import lru_cache
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
 
 from shapeverse_warp.body.presets import PRESETS
 from shapeverse_warp.body.select import resolve_bodies
 from shapeverse_warp.body.shape_space import default_shape_space
 from shapeverse_warp.body.tissue import adjust_geometry
-from shapeverse_warp.config import BodySchema, run_body_specs, settings
+from shapeverse_warp.config import run_body_specs
 from shapeverse_warp.env.imitation_env import ImitationEnv
 from shapeverse_warp.env.observation import shape_features
 from shapeverse_warp.motion.library import library_sources, load_library
-from shapeverse_warp.settings import ControlConfig, EnvConfig, RewardConfig, SimConfig
+from shapeverse_warp.settings import BodyConfig, ControlConfig, EnvConfig, RewardConfig, RunSettings, SimConfig
 
 BASE_PRESET = "base"
 
@@ -34,13 +35,13 @@ def population_shape_statistics(sample_count: int = 512, seed: int = 7) -> tuple
 
 
 GEOMETRY_KEYS = ("thigh_tissue", "bmi_threshold", "straighten_legs", "rest_overlap", "hip_abduction")
-"""The ``body`` group's keys of the simulated capsule geometry (``BodySchema``)."""
+"""The ``body`` group's keys of the simulated capsule geometry (``BodyConfig``)."""
 
 
 def default_geometry() -> dict:
     """The capsule-geometry settings of the ``body`` group's defaults."""
-    schema = BodySchema()
-    return {key: getattr(schema, key) for key in GEOMETRY_KEYS}
+    body = BodyConfig()
+    return {key: getattr(body, key) for key in GEOMETRY_KEYS}
 
 
 def simulated_bodies(bodies, geometry: dict | None = None):
@@ -216,14 +217,16 @@ __all__ = ["GEOMETRY_KEYS", "build_env", "check_env_memory", "estimate_env_bytes
            "base_body", "PRESETS"]
 
 
-def build_env(cfg: DictConfig, device: str, body_specs=None, **env_overrides) -> ImitationEnv:
-    """The imitation env a config describes (optionally other bodies / env settings, e.g. for evaluation)."""
-    s = settings(cfg)
-    env_cfg = s["env"]
+def build_env(run: RunSettings, device: str, body_specs=None, **env_overrides) -> ImitationEnv:
+    """The imitation env a run's settings describe (optionally other bodies / env settings, e.g. for
+    evaluation). The env gets its own copies of the groups: ``run`` is not changed by the overrides or the env."""
+    run = copy.deepcopy(run)
+    env_cfg = run.env
     for key, value in env_overrides.items():
         setattr(env_cfg, key, value)
-    specs = run_body_specs(cfg) if body_specs is None else body_specs
-    body = OmegaConf.to_container(cfg.body, resolve=True)
-    motion = OmegaConf.to_container(cfg.motion, resolve=True)  # clip and loader options (unit, up, ...)
-    return make_env(specs, motion, env_cfg, s["reward"], s["sim"], s["control"], device=device,
-                    base=resolve_bodies([body["base"]]), geometry={key: body[key] for key in GEOMETRY_KEYS})
+    specs = run_body_specs(run) if body_specs is None else body_specs
+    body = run.body
+    motion = dataclasses.asdict(run.motion)  # clip and loader options (unit, up, ...)
+    return make_env(specs, motion, env_cfg, run.reward, run.sim, run.control, device=device,
+                    base=resolve_bodies([body.base]), geometry={key: getattr(body, key) for key in GEOMETRY_KEYS})
+
