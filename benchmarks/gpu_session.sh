@@ -176,7 +176,7 @@ if [[ $what == physio_ablation ]]; then
 fi
 if [[ $what == shape ]]; then
   # The shape physiology (the default) on the supported range (conf/experiment/range.yaml); SHAPE_INIT (scratch,
-  # or e.g. pretrained:walk_population with SHAPE_ARGS='train.finetune={}' for the full PPO step); SHAPE_WALL
+  # or e.g. pretrained:walk_population with SHAPE_ARGS='train.kl_bounded=false' for the full PPO step); SHAPE_WALL
   # seconds of training per call (resumes across calls, same run directory); a policy every 200 iterations (to
   # follow the gait directions on the CPU afterwards, benchmarks/direction_history.py) comes back in tars of
   # at most 4 (a file of $OUT is at most 16 MiB). SHAPE_TAG names an ablation: its own run directory, with
@@ -213,7 +213,7 @@ if [[ $what == walkrun ]]; then
     --max-wall-s ${WALKRUN_WALL:-330} --until ${WALKRUN_UNTIL:-walk} --tag "walk_run_${init%%:*}" \
     --start-phases ${WALKRUN_PHASES:-2} --seconds ${WALKRUN_SECONDS:-5} --export $dir/walk_run.pt \
     +experiment=population 'motion.clips=[walk,run]' train.device=cuda:0 train.init=$init \
-    'train.finetune={}' > "$out/walkrun.txt" 2>&1
+    train.kl_bounded=false > "$out/walkrun.txt" 2>&1
   cp $dir/walk_run.pt "$out/" 2>/dev/null
   cp $dir/metrics.csv "$out/walkrun_metrics.csv" 2>/dev/null
   grep -h '^{' "$out/walkrun.txt" | cut -c1-900

@@ -441,7 +441,8 @@ class TrainConfig(_Group):
     learn a walk from scratch in minutes; from scratch on CUDA), ``scratch``, ``pretrained``,
     ``pretrained:<name>`` or a checkpoint path. ``finetune``: ``ppo`` settings applied on top of the
     group when the run starts from a trained policy (a KL-bounded update, so a small batch cannot undo
-    the walk). ``keep_checkpoints``: the newest checkpoints kept (plus the final one and the one
+    the walk). ``kl_bounded``: false takes the ``ppo`` group as it is for such a run too (the full PPO step;
+    ``train.finetune={}`` cannot say this: hydra merges a mapping into the defaults). ``keep_checkpoints``: the newest checkpoints kept (plus the final one and the one
     ``latest`` names); 0 keeps all. ``overwrite``: a run directory that already holds a run is refused
     unless ``resume`` continues it or ``overwrite`` replaces it (its checkpoints, metrics, events and
     evaluation are removed first). ``keep_best`` (with ``keep_best_start_phases``, ``keep_best_seconds``):
@@ -468,6 +469,7 @@ class TrainConfig(_Group):
     finetune: dict[str, Any] = field(default_factory=lambda: {
         "schedule": "adaptive", "desired_kl": 0.001, "min_learning_rate": 1.0e-7, "max_learning_rate": 5.0e-5,
         "max_kl": 0.002})
+    kl_bounded: bool = True
     keep_checkpoints: int = 5
     overwrite: bool = False
     # A run that starts from a trained policy ends with the best of it and its checkpoints, never worse than
@@ -535,7 +537,8 @@ class RunSettings(_Group):
     ppo_finetune: dict = field(default_factory=dict)
 
     def finetuned(self) -> RunSettings:
-        """A copy whose ``ppo`` has ``train.finetune`` applied on top (a run from a trained policy).
+        """A copy whose ``ppo`` has ``train.finetune`` applied on top (a run from a trained policy), unless
+        ``train.kl_bounded`` is false (the ``ppo`` group as it is, no overrides).
 
         Raises:
             ConfigError: a ``train.finetune`` key that is not a ppo setting, or a value out of its range
@@ -546,6 +549,8 @@ class RunSettings(_Group):
 
         overrides = dict(self.train.finetune or {})
         check_field("train", "finetune", overrides)
+        if not self.train.kl_bounded:
+            overrides = {}
         known = [f.name for f in dataclasses.fields(PPOConfig)]
         ppo = PPOConfig(**{**{name: copy.deepcopy(getattr(self.ppo, name)) for name in known}, **overrides})
         return dataclasses.replace(self, ppo=ppo, ppo_finetune=overrides)

@@ -116,10 +116,12 @@ def _train(run: RunSettings, run_dir: Path) -> Path | None:
         log.info("resumed from %s at iteration %d", path, runner.iteration)
     elif init is not None:
         path = runner.initialize(init)
-        log.info("init: fine-tuning %s (%s; KL-bounded update: %s); train.init=scratch learns from scratch",
+        update = (f"KL-bounded update: {', '.join(f'{k}={v}' for k, v in s.ppo_finetune.items())}"
+                  if s.ppo_finetune else "the full PPO step, train.kl_bounded=false")
+        log.info("init: fine-tuning %s (%s; %s); train.init=scratch learns from scratch",
                  init if str(path) == init else f"{init} = {path}",
                  "train.init=auto on the CPU" if str(run.train.init) == "auto" else f"train.init={run.train.init}",
-                 ", ".join(f"{k}={v}" for k, v in s.ppo_finetune.items()))
+                 update)
     else:
         log.info("init: from scratch (%s)", "train.init=auto on CUDA" if str(run.train.init) == "auto"
                  else "train.init=scratch")

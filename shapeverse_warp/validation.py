@@ -364,7 +364,7 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "max_iterations": integer(1, 10**9), "seed": integer(0, SEED_MAX), "device": _device,
         "num_envs": integer(1, ENV_MAX), "resume": _resume, "save_interval": integer(1), "distributed": boolean,
         "progress_bar": boolean, "evaluate_at_end": boolean, "overwrite": boolean, "init": _init,
-        "finetune": _finetune, "keep_checkpoints": integer(0), "keep_best": boolean,
+        "finetune": _finetune, "kl_bounded": boolean, "keep_checkpoints": integer(0), "keep_best": boolean,
         "keep_best_start_phases": integer(0, 1000), "keep_best_seconds": positive(EXPORT_SECONDS_MAX),
     },
     "export": {

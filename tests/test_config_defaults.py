@@ -163,3 +163,21 @@ def test_the_sizes_that_follow_the_device_have_one_table(device):
     for key, (cuda, cpu) in BY_DEVICE.items():
         assert getattr(train, key) == (cuda if device.startswith("cuda") else cpu), key
         assert getattr(TrainConfig(), key) == cpu, key
+
+
+def test_kl_bounded_false_gives_the_full_ppo_step():
+    """A run from a trained policy takes ``train.finetune`` on top of ``ppo`` (the KL-bounded update);
+    ``train.finetune={}`` cannot turn that off (hydra merges a mapping into the defaults, measured here), and
+    ``train.kl_bounded=false`` does: the ppo group as it is."""
+    from shapeverse_warp.config import run_settings
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        merged = run_settings(compose(config_name="config", overrides=["train.finetune={}"]))
+        full = run_settings(compose(config_name="config", overrides=["train.kl_bounded=false"]))
+    assert merged.train.finetune["schedule"] == "adaptive"  # {} merged, not emptied
+    bounded = merged.finetuned()
+    assert bounded.ppo.schedule == "adaptive" and bounded.ppo.max_kl == 0.002
+    plain = full.finetuned()
+    assert plain.ppo_finetune == {} and plain.ppo == full.ppo
+    assert plain.ppo.schedule == "fixed" and plain.ppo.max_kl is None
