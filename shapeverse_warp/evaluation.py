@@ -268,8 +268,9 @@ def _base_reference(env, cfg: DictConfig) -> Rollout:
 def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictConfig, report) -> dict:
     """Every body at each θ of ``sweep``: ``theta_sweep.json``/``.png`` and a section appended to the
     report (when there is one)."""
+    from shapeverse_warp.analysis.body_analysis import analyze_run
+    from shapeverse_warp.analysis.comparison import literature_comparison
     from shapeverse_warp.analysis.plots import plot_gait_cycle
-    from shapeverse_warp.analysis.report import analyze_run, literature_comparison
     from shapeverse_warp.analysis.theta_study import sweep_rows, write_theta_study
 
     reference = _base_reference(env, cfg)
@@ -287,8 +288,8 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
             figures[theta] = name
         log.info("θ = %g: %s", theta, ", ".join(f"{name} success {row['success_rate']:.2f}"
                                                  for name, row in table.items()))
+    from shapeverse_warp.analysis.body_analysis import comparison_gait
     from shapeverse_warp.analysis.reference_walk import MOCAP_WALK, MOCAP_WALK_LABEL
-    from shapeverse_warp.analysis.report import comparison_gait
     from shapeverse_warp.analysis.theta_study import comparison_row
 
     mocap = comparison_gait(MOCAP_WALK, (reference.bodies.select([0]), float(reference.fps)), ref_gait)
@@ -331,7 +332,7 @@ def _remove_stale_outputs(out_dir: Path, cfg: DictConfig) -> list[Path]:
     A stage named by ``export.usd_path`` is removed only when it lies inside ``out_dir`` and the earlier
     evaluation recorded it as its own (``files`` in its evaluation.json): a file the user named, or one
     outside the directory, is never deleted."""
-    from shapeverse_warp.analysis.report import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
+    from shapeverse_warp.analysis.report_text import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
 
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
@@ -380,7 +381,7 @@ def _evaluation_inputs(cfg: DictConfig, checkpoint) -> dict:
 def _check_evaluation_outputs(cfg: DictConfig, checkpoint, out_dir: Path) -> None:
     """Refuse an evaluation whose outputs (``export.usd_path`` and the fixed names in ``out_dir``) would write
     over one of its inputs (the checkpoint, the motion file)."""
-    from shapeverse_warp.analysis.report import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
+    from shapeverse_warp.analysis.report_text import BMI_FIGURE, GAIT_FIGURE, REPORT_FILE
 
     outputs = {"export.usd_path": out_dir / str(cfg.export.usd_path)} if cfg.export.usd else {}
     names = [SUMMARY_FILE]

@@ -105,3 +105,19 @@ def test_body_does_not_import_the_output_layer():
     upward = sorted((module, target) for module, targets in graph.items() if module.startswith("shapeverse_warp.body")
                     for target in targets if target == "shapeverse_warp.io" or target.startswith("shapeverse_warp.io."))
     assert not upward, f"body imports io: {upward}"
+
+
+REPORT_ROOMS = ("report", "report_text", "comparison", "body_analysis")
+"""The report's modules (writing, text, verdicts on the bodies, the analysis of each body)."""
+
+
+def test_report_rooms_stay_small_and_text_judges_nothing():
+    """The report is in rooms of at most 600 lines each; its text reads the verdicts, never computes them
+    (report_text imports neither comparison nor the writer), and the analysis of the bodies sits below both."""
+    folder = PACKAGES["shapeverse_warp"] / "analysis"
+    sizes = {name: len((folder / f"{name}.py").read_text(encoding="utf-8").splitlines()) for name in REPORT_ROOMS}
+    assert max(sizes.values()) <= 600, sizes
+    graph = import_graph()
+    room = {name: f"shapeverse_warp.analysis.{name}" for name in REPORT_ROOMS}
+    assert not graph[room["report_text"]] & {room["comparison"], room["report"]}
+    assert not graph[room["body_analysis"]] & {room["comparison"], room["report"], room["report_text"]}

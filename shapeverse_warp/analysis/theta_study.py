@@ -72,7 +72,7 @@ def sweep_rows(theta: float, analyses, table: dict) -> list[dict]:
 
 
 def comparison_row(label: str, gait) -> dict:
-    """A θ-study table row of a clip's own gait (:func:`~shapeverse_warp.analysis.report.comparison_gait`):
+    """A θ-study table row of a clip's own gait (:func:`~shapeverse_warp.analysis.body_analysis.comparison_gait`):
     the gait metrics of :data:`METRICS`, None for the table and tracking ones (no policy)."""
     row = {"body": label, "theta": None}
     for key, _, source, field, scale in METRICS:
