@@ -7,7 +7,8 @@ The tree is what a call sends besides the part: the tracked files and the untrac
 Where a part and the tree exceed the limit, whole wheels move to a part with room; where that is not enough,
 the part's piece of a split wheel (``<wheel>.partNN``) is cut in two and the pieces are numbered again in join
 order, so the last part's ``cat <wheel>.part*`` joins the same bytes. A piece that fits nowhere
-starts a new folder, as does a whole wheel that fits in no part, and the ``LAST`` marker (the part that joins and installs) moves to the folder staged last.
+starts a new folder, as does a whole wheel that fits in no part, and the ``LAST`` marker (the part that joins
+and installs) moves to the folder staged last.
 Prints the staging order: one device call per folder, in that order, each carrying only its folder.
 """
 
