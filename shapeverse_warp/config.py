@@ -183,7 +183,11 @@ class ExportSchema:
     ``body.random_seed`` gives bodies the policy never saw) are evaluated besides ``body.bodies``
     (``body.random_count`` is for training only). ``body_set``: null, or a named evaluation set of bodies
     (:data:`shapeverse_warp.body.sets.BODY_SETS`: ``bmi_sweep``, BMI 19–45 within each sex at one stature)
-    rolled out instead of ``body.bodies`` and the random bodies; the report then adds the set's section."""
+    rolled out instead of ``body.bodies`` and the random bodies; the report then adds the set's section.
+    ``shown_bodies``: the most bodies a picture shows (preview.png, preview.gif, Figure 2 of the report): a larger
+    set is shown by that many bodies chosen to span it (:func:`shapeverse_warp.body.sets.spanning_subset`: lowest
+    and highest BMI of each sex, shortest, tallest); the stage, the tables and metrics.json keep every body;
+    0: every body."""
 
     usd: bool = True
     usd_path: str = "rollout.usdc"
@@ -203,6 +207,8 @@ class ExportSchema:
     random_bodies: int = 0
     random_seed: int = 1
     body_set: Optional[str] = None  # noqa: UP045
+    # 55 bodies drew a 65-s GIF on a 2-core CPU, 6 bodies 9 s (docs/PERFORMANCE.md, "Evaluation at scale").
+    shown_bodies: int = 6
 
 
 @dataclass

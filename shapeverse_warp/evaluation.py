@@ -257,6 +257,40 @@ def clip_time_0_label(clip: str, table: dict, phase_count: int, max_bodies: int 
     return lines
 
 
+def write_previews(rollout: Rollout, table: dict, phase_count: int, out_dir: Path, gif: bool = True,
+                   limit: int = 6, progress: bool = False) -> tuple[dict, list[str]]:
+    """``preview.png`` (and ``preview.gif``) of the rollouts from clip time 0 in ``out_dir``: every body, or for a
+    set of more than ``limit`` bodies (``export.shown_bodies``; 0: no limit) the ``limit`` bodies that span it
+    (:func:`~shapeverse_warp.body.sets.spanning_subset`), the title saying which. Drawing time grows with the
+    bodies drawn (a GIF of 55 drew for 65 s on a 2-core CPU), so it is bounded by ``limit``, not by the set.
+
+    Returns:
+        ({"preview": path[, "preview_gif": path]}, the names of the bodies drawn).
+    """
+    from shapeverse_warp.body.sets import spanning_subset, subset_words
+    from shapeverse_warp.io.preview import write_preview_gif, write_preview_png
+
+    bodies = rollout.bodies
+    heights, masses = bodies.height(), bodies.total_mass
+    bmis = [float(m) / float(h) ** 2 if h > 0 else float("nan") for m, h in zip(masses, heights, strict=True)]
+    names = [str(n) for n in bodies.names]
+    picked, reasons = spanning_subset(names, list(bodies.gender), heights, bmis, limit)
+    label = clip_time_0_label(str(rollout.clip_name), {names[i]: table[names[i]] for i in picked} if table else {},
+                              phase_count)
+    if len(picked) < len(names):
+        label.append(f"{subset_words(picked, reasons, len(names))}; the stage and the report have every body")
+        rollout = rollout.select(picked)
+    title = "\n".join(label)
+    log.info("evaluation: drawing preview.png (the rollouts from clip time 0, %s)",
+             subset_words(picked, reasons, len(names)) if len(picked) < len(names) else f"{len(names)} bodies")
+    out_dir = Path(out_dir)
+    outputs = {"preview": str(write_preview_png(rollout, out_dir / "preview.png", label=title, progress=progress))}
+    if gif:
+        outputs["preview_gif"] = str(write_preview_gif(rollout, out_dir / "preview.gif", label=title,
+                                                       progress=progress))
+    return outputs, [names[i] for i in picked]
+
+
 def _base_reference(env, cfg: DictConfig) -> Rollout:
     """The base body's retargeted clip (the first body when none is called "base"), long enough for the
     report's reference gait cycles."""
@@ -271,6 +305,7 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
     from shapeverse_warp.analysis.body_analysis import analyze_run
     from shapeverse_warp.analysis.comparison import literature_comparison
     from shapeverse_warp.analysis.plots import plot_gait_cycle
+    from shapeverse_warp.analysis.report import figure_subset
     from shapeverse_warp.analysis.theta_study import sweep_rows, write_theta_study
 
     reference = _base_reference(env, cfg)
@@ -278,13 +313,15 @@ def _theta_study(env, evaluate_at, sweep: list[float], out_dir: Path, cfg: DictC
     for theta in sweep:
         rollout, table, _ = evaluate_at(float(theta))
         analyses, ref_gait, _ = analyze_run(rollout, reference_rollout=reference,
-                                            skip_seconds=cfg.export.settle_seconds)
+                                            skip_seconds=cfg.export.settle_seconds, progress=True)
         rows += sweep_rows(theta, analyses, table)
         comparisons[theta] = literature_comparison(analyses)
         if theta in (min(sweep), max(sweep)):  # Figure 2 at both ends of the sweep
             name = f"gait_cycle_theta_{theta:g}.png"
-            plot_gait_cycle(out_dir / name, {a.name: a.gait for a in analyses}, ref_gait,
-                            title=f"{rollout.clip_name} at θ = {theta:g}: one gait cycle per body")
+            shown, words = figure_subset(analyses, int(cfg.export.shown_bodies))
+            plot_gait_cycle(out_dir / name, {a.name: a.gait for a in shown}, ref_gait,
+                            title=f"{rollout.clip_name} at θ = {theta:g}: one gait cycle "
+                                  + ("per body" if words is None else f"of {words}"))
             figures[theta] = name
         log.info("θ = %g: %s", theta, ", ".join(f"{name} success {row['success_rate']:.2f}"
                                                  for name, row in table.items()))
@@ -523,6 +560,7 @@ def _evaluate_clip(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
     outputs = {}
     # The stage, the filmstrip and the GIF show the rollouts from clip time 0; they say so, with its MPJPE.
     label = clip_time_0_label(str(env.clip.name), table, len(phases))
+
     if cfg.export.usd:
         from shapeverse_warp.io.usd import write_usd
 
@@ -533,18 +571,11 @@ def _evaluate_clip(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
         outputs["usd"] = str(write_usd(rollout, out_dir / cfg.export.usd_path,
                                        character_spacing_m=cfg.export.character_spacing_m, ghost=cfg.export.ghost,
                                        metadata=shows))
+    shown = None
     if cfg.export.preview:
-        from shapeverse_warp.io.preview import write_preview_png
-
-        log.info("evaluation: drawing preview.png (the rollouts from clip time 0)")
-        title = "\n".join(label)
-        outputs["preview"] = str(write_preview_png(rollout, out_dir / "preview.png", label=title,
-                                                   progress=True))
-        if cfg.export.preview_gif:
-            from shapeverse_warp.io.preview import write_preview_gif
-
-            outputs["preview_gif"] = str(write_preview_gif(rollout, out_dir / "preview.gif", label=title,
-                                                           progress=True))
+        previews, shown = write_previews(rollout, table, len(phases), out_dir, gif=cfg.export.preview_gif,
+                                         limit=int(cfg.export.shown_bodies), progress=True)
+        outputs.update(previews)
     if cfg.export.report:
         from shapeverse_warp.analysis.report import write_report
 
@@ -552,7 +583,8 @@ def _evaluate_clip(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
         reference = _base_reference(env, cfg)
         outputs["report"] = str(write_report(out_dir, everything, reference_rollout=reference,
                                              skip_seconds=cfg.export.settle_seconds, start_phases=phases,
-                                             body_set=cfg.export.get("body_set"), progress=True))
+                                             body_set=cfg.export.get("body_set"), progress=True,
+                                             shown_bodies=int(cfg.export.shown_bodies)))
     sweep = [float(t) for t in cfg.export.theta_sweep]
     if sweep:
         outputs.update(_theta_study(env, evaluate_at, sweep, out_dir, cfg, outputs.get("report")))
@@ -563,6 +595,8 @@ def _evaluate_clip(cfg: DictConfig, checkpoint, out_dir: Path) -> dict:
     summary = {"checkpoint": str(checkpoint), "seconds": float(frames * env.frame_dt), "device": device,
                "start_phases": [float(p) for p in phases], "walks_at": WALKS_AT,
                "mpjpe_definition": MPJPE_DEFINITION, "bodies": table, "files": files}
+    if shown is not None:
+        summary["preview_bodies"] = shown
     outputs["summary"] = str(atomic_write_text(out_dir / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n"))
     log.info("%s%s", summary_line(checkpoint, table, len(phases)), f" (clip {cfg.motion.clip})")
     return {**summary, "bodies": list(table), "table": table, "outputs": outputs}

@@ -30,13 +30,13 @@ HEARTBEAT_S = 8.0
 class heartbeat:  # noqa: N801 (used as a context manager, like a function)
     """``with heartbeat("building 45 envs"):`` logs ``building 45 envs: still running (8 s)`` every
     ``every`` seconds until the block ends, for a stage that has no bar (building the envs: Warp and Newton
-    give no progress). Nothing is printed for a block shorter than ``every``."""
+    give no progress). Nothing is printed for a block shorter than ``every``, nor at all with ``disable``."""
 
-    def __init__(self, what: str, every: float = HEARTBEAT_S, logger=None):
+    def __init__(self, what: str, every: float = HEARTBEAT_S, logger=None, disable: bool = False):
         import logging
         import threading
 
-        self.what, self.every = what, float(every)
+        self.what, self.every, self.disable = what, float(every), bool(disable)
         self.log = logger or logging.getLogger("shapeverse_warp")
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="heartbeat")
@@ -49,9 +49,11 @@ class heartbeat:  # noqa: N801 (used as a context manager, like a function)
             self.log.info("%s: still running (%.0f s)", self.what, time.time() - start)
 
     def __enter__(self):
-        self._thread.start()
+        if not self.disable:
+            self._thread.start()
         return self
 
     def __exit__(self, *exc) -> None:
         self._stop.set()
-        self._thread.join(timeout=1.0)
+        if not self.disable:
+            self._thread.join(timeout=1.0)

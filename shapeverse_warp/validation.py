@@ -375,6 +375,7 @@ RULES: dict[str, dict[str, Callable[[str, Any], None]]] = {
         "phase_seed": integer(0, SEED_MAX), "theta": optional(number(0.0, 1.0)),
         "theta_sweep": sequence(number(0.0, 1.0), min_length=0, max_length=100), "random_bodies": integer(0, 1000),
         "random_seed": integer(0, SEED_MAX), "body_set": optional(choice(*BODY_SETS)),
+        "shown_bodies": integer(0, 1000),
     },
 }
 """group -> field -> check(name, value); a check raises ConfigError naming the field."""

@@ -200,4 +200,4 @@ def test_usd_progress_bar_counts_characters_not_ghosts(tmp_path, monkeypatch):
     r = make_rollout(count=3, frame_count=PROGRESS_MIN_FRAMES, seed=2)
     assert r.reference_pos is not None  # the stage gets 3 ghosts as well
     write_usd(r, tmp_path / "long.usdc", progress=True)
-    assert [(b.total, b.count) for b in bars] == [(3, 3)]
+    assert [(b.total, b.count) for b in bars] == [(3, 3), (3, 3)]  # the prims defined, then the samples authored

@@ -50,8 +50,10 @@ from shapeverse_warp.analysis.verdicts import (  # noqa: F401 (the report's verd
     NOT_MEASURABLE,
     SAME_SIGN,
 )
+from shapeverse_warp.body.sets import SHOWN_BODIES, spanning_subset, subset_words
 from shapeverse_warp.io.atomic import atomic_write_text
 from shapeverse_warp.io.rollout import Rollout
+from shapeverse_warp.progress import heartbeat
 
 log = logging.getLogger("shapeverse_warp")
 
@@ -100,6 +102,7 @@ def write_report(
     comparison_walk=MOCAP_WALK,
     body_set: str | None = None,
     progress: bool = False,
+    shown_bodies: int = SHOWN_BODIES,
     **gait_options,
 ) -> Path:
     """Write ``report.md``, ``metrics.json``, ``gait_cycle.png`` and ``gait_vs_bmi.png`` in ``run_dir``
@@ -130,6 +133,9 @@ def write_report(
             directions judged within sex) to report.md and ``bmi_sweep`` to metrics.json, in place of the
             highest-BMI-against-base directions (a pair across sexes), and Figure 2 shows the BMI-19 and BMI-40
             bodies of each sex.
+        shown_bodies: Figure 2 draws at most this many bodies (0: every body): for a larger set (and no
+            ``body_set`` of its own choice) those that span it (:func:`~shapeverse_warp.body.sets.spanning_subset`),
+            named in the figure's title and caption and in ``metrics.json`` → ``gait_cycle_bodies``.
         **gait_options: forwarded to :func:`~shapeverse_warp.analysis.gait.analyze_gait`.
 
     Returns:
@@ -143,8 +149,10 @@ def write_report(
     if comparison_walk is not None:
         if progress:
             log.info("report: the comparison walk %s, retargeted to the reference's body", comparison_walk)
-        mocap = comparison_gait(comparison_walk, reference_body(rollouts, reference_rollout, analyses, start_phases),
-                                ref_gait, **gait_options)
+        with heartbeat("report: the comparison walk", disable=not progress):
+            mocap = comparison_gait(comparison_walk,
+                                    reference_body(rollouts, reference_rollout, analyses, start_phases),
+                                    ref_gait, **gait_options)
     comparison = literature_comparison(analyses, base)
     summary = literature_summary(comparison)
     small = small_bodies(analyses, base)
@@ -159,18 +167,23 @@ def write_report(
 
     if progress:
         log.info("report: drawing %s and %s", GAIT_FIGURE, BMI_FIGURE)
-    figure_bodies = analyses if sweep is None else [a for a in analyses if a.name in sweep["figure_bodies"]]
-    figure_what = ("one gait cycle per body" if sweep is None else
-                   f"BMI {sweep['low_bmi']:g} and BMI {sweep['high_bmi']:g} of each sex")
-    plot_gait_cycle(
-        run_dir / GAIT_FIGURE,
-        {a.name: a.gait for a in figure_bodies},
-        ref_gait,
-        title=f"{clip}: {figure_what} (mean ± sd over cycles{pooled_words(analyses)})",
-    )
-    bmi_rows = [{"name": a.name, "bmi": a.meta["bmi"], **_bmi_values(a.gait)} for a in analyses]
-    ref_row = None if ref_gait is None else {"name": "reference", "bmi": ref_meta["bmi"], **_bmi_values(ref_gait)}
-    plot_vs_bmi(run_dir / BMI_FIGURE, bmi_rows, ref_row)
+    shown = None
+    if sweep is None:
+        figure_bodies, shown = figure_subset(analyses, shown_bodies)
+        figure_what = "one gait cycle per body" if shown is None else f"one gait cycle of {shown}"
+    else:
+        figure_bodies = [a for a in analyses if a.name in sweep["figure_bodies"]]
+        figure_what = f"BMI {sweep['low_bmi']:g} and BMI {sweep['high_bmi']:g} of each sex"
+    with heartbeat("report: drawing the figures", disable=not progress):
+        plot_gait_cycle(
+            run_dir / GAIT_FIGURE,
+            {a.name: a.gait for a in figure_bodies},
+            ref_gait,
+            title=f"{clip}: {figure_what} (mean ± sd over cycles{pooled_words(analyses)})",
+        )
+        bmi_rows = [{"name": a.name, "bmi": a.meta["bmi"], **_bmi_values(a.gait)} for a in analyses]
+        ref_row = None if ref_gait is None else {"name": "reference", "bmi": ref_meta["bmi"], **_bmi_values(ref_gait)}
+        plot_vs_bmi(run_dir / BMI_FIGURE, bmi_rows, ref_row)
 
     metrics = {
         "clip": clip,
@@ -223,8 +236,20 @@ def write_report(
     atomic_write_text(run_dir / METRICS_FILE, json.dumps(_jsonable(metrics), indent=2, allow_nan=False) + "\n")
 
     text = markdown(title or f"Biomechanics report: {clip}", analyses, ref_gait, ref_meta, comparison, skip_seconds,
-                     summary, small, mocap, sweep)
+                    summary, small, mocap, sweep,
+                    shown=None if shown is None else (shown, [a.name for a in figure_bodies]))
     return atomic_write_text(run_dir / REPORT_FILE, text)
+
+
+def figure_subset(analyses: list, limit: int = SHOWN_BODIES) -> tuple[list, str | None]:
+    """(the analyses a figure of one curve per body draws, what they are in words or None for every body): at
+    most ``limit`` (0: every body), chosen to span the set (:func:`~shapeverse_warp.body.sets.spanning_subset`)."""
+    picked, reasons = spanning_subset([a.name for a in analyses], [a.meta.get("gender", "") for a in analyses],
+                                      [a.meta.get("height_m", float("nan")) for a in analyses],
+                                      [a.meta.get("bmi", float("nan")) for a in analyses], limit)
+    if len(picked) == len(analyses):
+        return list(analyses), None
+    return [analyses[i] for i in picked], subset_words(picked, reasons, len(analyses))
 
 
 def _bmi_values(gait: GaitResult) -> dict:

@@ -408,9 +408,10 @@ def _mpjpe_text(analyses: list[BodyAnalysis]) -> str:
 
 
 def markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds, summary, small, mocap=None,
-             sweep=None) -> str:
+             sweep=None, shown=None) -> str:
     """``report.md``: ``comparison``, ``summary`` and ``small`` are the verdicts of
-    :mod:`~shapeverse_warp.analysis.comparison` on ``analyses``."""
+    :mod:`~shapeverse_warp.analysis.comparison` on ``analyses``; ``shown``: (words, names) of the bodies
+    Figure 2 draws when it cannot draw them all (None: every body)."""
     clip_time_0 = any("mpjpe_clip_time_0_mm" in a.tracking for a in analyses)
     lines = [f"# {title}", ""]
     lines += [
@@ -494,7 +495,9 @@ def markdown(title, analyses, ref_gait, ref_meta, comparison, skip_seconds, summ
         + (f" Curves: mean ± sd over the cycles{pooled_words(analyses)}." if pooled_words(analyses) else "")
         + ("" if sweep is None else f" BMI sweep: the curves of {', '.join(sweep['figure_bodies'])} (BMI "
            f"{sweep['low_bmi']:g} and {sweep['high_bmi']:g} of each sex); the other bodies' mean curves are in "
-           "`metrics.json`."),
+           "`metrics.json`.")
+        + ("" if shown is None else f" The curves of {shown[0]}: {', '.join(shown[1])}; the other bodies' mean "
+           "curves are in `metrics.json`."),
         "",
         f"![Step width and stance fraction vs BMI]({BMI_FIGURE})",
         "",

@@ -51,5 +51,64 @@ def body_set_specs(name: str) -> list[dict]:
     return BODY_SETS[name]()
 
 
-__all__ = ["BODY_SETS", "SWEEP_BMIS", "SWEEP_HEIGHTS", "SWEEP_HIGH_BMI", "SWEEP_LOW_BMI", "body_set_specs",
-           "bmi_sweep_specs", "sweep_name"]
+SHOWN_BODIES = 6
+"""The most bodies a picture of a set shows (the preview, Figure 2): ``export.preview_bodies``' default."""
+
+
+def spanning_subset(names, genders, heights, bmis, limit: int = SHOWN_BODIES) -> tuple[list[int], dict]:
+    """At most ``limit`` bodies that span a set, for a picture that cannot show them all: per sex (in the order
+    the sexes first appear) the lowest and the highest BMI, then the shortest and the tallest of all, then the
+    body farthest (height in 10 cm, BMI in 5 kg/m² steps) from those already chosen, until ``limit``.
+
+    Returns:
+        (indices into the set, ascending; index -> the reasons it was chosen, e.g. ["lowest BMI (female)"]).
+        Every body when the set has at most ``limit`` (or ``limit`` <= 0), with no reasons.
+    """
+    import math
+
+    count = len(names)
+    if limit <= 0 or count <= limit:
+        return list(range(count)), {}
+    heights = [float(h) for h in heights]
+    bmis = [float(b) for b in bmis]
+    reasons: dict[int, list] = {}
+
+    def take(index: int, why: str) -> None:
+        if index in reasons or len(reasons) < limit:
+            reasons.setdefault(index, []).append(why)
+
+    for sex in dict.fromkeys(str(g) for g in genders):
+        members = [i for i in range(count) if str(genders[i]) == sex and math.isfinite(bmis[i])]
+        if members:
+            take(min(members, key=lambda i: bmis[i]), f"lowest BMI ({sex})")
+            take(max(members, key=lambda i: bmis[i]), f"highest BMI ({sex})")
+    sized = [i for i in range(count) if math.isfinite(heights[i])]
+    if sized:
+        take(min(sized, key=lambda i: heights[i]), "shortest")
+        take(max(sized, key=lambda i: heights[i]), "tallest")
+
+    def point(i: int) -> tuple[float, float]:
+        height, bmi = heights[i], bmis[i]
+        return (height / 0.10 if math.isfinite(height) else 0.0, bmi / 5.0 if math.isfinite(bmi) else 0.0)
+
+    while len(reasons) < limit:
+        rest = [i for i in range(count) if i not in reasons]
+        chosen = [point(i) for i in reasons] or [point(rest[0])]
+        far = max(rest, key=lambda i: min(math.dist(point(i), c) for c in chosen))
+        reasons[far] = ["farthest from the others"]
+    return sorted(reasons), reasons
+
+
+_KINDS = ("lowest BMI of each sex", "highest BMI of each sex", "shortest", "tallest", "farthest from the others")
+
+
+def subset_words(shown: list[int], reasons: dict[int, list], count: int) -> str:
+    """``6 of 55 bodies (lowest BMI of each sex, highest BMI of each sex, shortest, tallest)``: what a picture
+    of a :func:`spanning_subset` shows."""
+    given = {why.split(" (")[0] + (" of each sex" if " (" in why else "") for i in shown for why in reasons.get(i, [])}
+    kinds = [kind for kind in _KINDS if kind in given]
+    return f"{len(shown)} of {count} bodies" + (f" ({', '.join(kinds)})" if kinds else "")
+
+
+__all__ = ["BODY_SETS", "SHOWN_BODIES", "SWEEP_BMIS", "SWEEP_HEIGHTS", "SWEEP_HIGH_BMI", "SWEEP_LOW_BMI",
+           "body_set_specs", "bmi_sweep_specs", "spanning_subset", "subset_words", "sweep_name"]

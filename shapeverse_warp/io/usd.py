@@ -41,6 +41,8 @@ GHOST_OPACITY = 0.3
 """displayOpacity of the reference ghost capsules."""
 PROGRESS_MIN_FRAMES = 300
 """A progress bar is shown when a rollout has at least this many frames (and ``progress=True``)."""
+PROGRESS_MIN_SAMPLES = 3000
+"""... or at least this many characters × frames: 55 characters of 240 frames took 10 s to write on a 2-core CPU."""
 USD_EXTENSIONS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
 """File extension -> USD format written."""
 
@@ -381,7 +383,9 @@ def write_usd(
             made valid and unique.
         metadata: extra stage-wide items (str, int, float, bool, or lists of them) stored in the root
             layer's customLayerData under "shapeverse".
-        progress: show a tqdm bar when the rollout has at least ``PROGRESS_MIN_FRAMES`` frames.
+        progress: show tqdm bars (defining the characters' prims, then authoring their samples; one step per
+            character) when the rollout has at least ``PROGRESS_MIN_FRAMES`` frames or ``PROGRESS_MIN_SAMPLES``
+            characters × frames.
 
     Returns:
         The written path.
@@ -472,6 +476,10 @@ def write_usd(
         UsdGeom.Scope.Define(stage, "/World/Ghosts")
     jobs = []  # (character index, attr paths, pos (T, B, 3), quat (T, B, 4)); ghosts share their character's
     character_prims = []
+    show = progress and (frame_count >= PROGRESS_MIN_FRAMES or frame_count * character_count >= PROGRESS_MIN_SAMPLES)
+    if show:
+        from shapeverse_warp.progress import bar as progress_bar
+    defining = progress_bar(total=character_count, desc=f"USD {path.name} prims", unit="character") if show else None
     for i, prim_name in enumerate(prim_names):
         offset = Gf.Vec3d(0.0, i * float(character_spacing_m), 0.0)
         color = body_color(display[i])
@@ -502,6 +510,10 @@ def write_usd(
                 stage, ghost_path, rollout, i, tokens, local_quat, ghost_color, GHOST_OPACITY
             )
             jobs.append((i, ghost_paths, ghost_pos[:, i], ghost_quat[:, i]))
+        if defining is not None:
+            defining.update(1)
+    if defining is not None:
+        defining.close()
 
     reward_paths = []
     for i, prim in enumerate(character_prims):
@@ -521,9 +533,7 @@ def write_usd(
             reward_paths.append((attr.GetPath(), [bool(x) for x in np.asarray(rollout.done)[:, i]]))
 
     bar = None
-    if progress and frame_count >= PROGRESS_MIN_FRAMES:
-        from shapeverse_warp.progress import bar as progress_bar
-
+    if show:
         # One step per character: its reference ghost is part of it, not another character.
         bar = progress_bar(total=character_count, desc=f"USD {path.name}", unit="character")
     with Sdf.ChangeBlock():
