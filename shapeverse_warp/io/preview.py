@@ -144,9 +144,10 @@ class _Layout:
 def _draw_panel(ax, segments: CapsuleSegments, lay: _Layout, f: int, ghost: bool, title: bool = True) -> None:
     """Draw panel ``f`` (capsules, ghosts, termination labels, ground) into ``ax``.
 
-    Capsules are added as artists, not patches: the panel's limits are set at the end, so the per-patch
-    data-limit updates of ``add_patch`` would be thrown away (they were a quarter of an animation's time)."""
-    from matplotlib.patches import Polygon
+    The capsules of every character are one collection (in depth order, farthest first) and the ghosts another:
+    two artists per panel instead of one per capsule, whose per-artist overhead was most of an animation's time
+    (one Polygon per capsule: 0.2 s a frame for 6 characters on a 2-core CPU)."""
+    from matplotlib.collections import PolyCollection
 
     ends, radius, shift, after, stop = lay.ends, lay.radius, lay.shift, lay.after, lay.stop
     x0, x1 = lay.panel_x[f]
@@ -154,40 +155,29 @@ def _draw_panel(ax, segments: CapsuleSegments, lay: _Layout, f: int, ghost: bool
     order = np.dstack(np.unravel_index(np.argsort(-lay.depth[f], axis=None), lay.depth[f].shape))[0]
     if ghost and segments.ghost_endpoints is not None:
         g = segments.ghost_endpoints[f][..., [0, 2]]
+        verts, edges = [], []
         for n in range(lay.character_count):
             if after[f, n]:
                 continue  # no ghost for a character that is no longer tracking
             for b in range(g.shape[1]):
-                a_pt = g[n, b, 0] + (shift[n], 0.0)
-                b_pt = g[n, b, 1] + (shift[n], 0.0)
-                ax.add_artist(
-                    Polygon(
-                        stadium_polygon(a_pt, b_pt, radius[n, b]),
-                        closed=True,
-                        fill=False,
-                        linestyle="--",
-                        linewidth=0.5,
-                        edgecolor=segments.colors[n],
-                        alpha=0.6,
-                    )
-                )
+                verts.append(stadium_polygon(g[n, b, 0] + (shift[n], 0.0), g[n, b, 1] + (shift[n], 0.0), radius[n, b]))
+                edges.append((*segments.colors[n][:3], 0.6))
+        if verts:
+            ax.add_collection(PolyCollection(verts, closed=True, facecolors="none", edgecolors=edges,
+                                             linewidths=0.5, linestyles="--"), autolim=False)
+    verts, faces, edges, styles = [], [], [], []
     for n, b in order:
-        color = np.array(TERMINATED_COLOR if after[f, n] else segments.colors[n])
+        color = np.array(TERMINATED_COLOR if after[f, n] else segments.colors[n][:3], dtype=np.float64)
+        alpha = 0.5 if after[f, n] else 0.95
         # Farther bodies (larger y, the character's left when facing +X) a little darker.
         shade = 0.75 if lay.depth[f, n, b] > lay.depth[f, n, 0] + 1e-3 else 1.0
-        a_pt = ends[f, n, b, 0] + (shift[n], 0.0)
-        b_pt = ends[f, n, b, 1] + (shift[n], 0.0)
-        ax.add_artist(
-            Polygon(
-                stadium_polygon(a_pt, b_pt, radius[n, b]),
-                closed=True,
-                facecolor=color * shade,
-                edgecolor=color * 0.5,
-                linewidth=0.6,
-                alpha=0.5 if after[f, n] else 0.95,
-                linestyle=":" if after[f, n] else "-",
-            )
-        )
+        verts.append(stadium_polygon(ends[f, n, b, 0] + (shift[n], 0.0), ends[f, n, b, 1] + (shift[n], 0.0),
+                                     radius[n, b]))
+        faces.append((*(color * shade), alpha))
+        edges.append((*(color * 0.5), alpha))
+        styles.append(":" if after[f, n] else "-")
+    ax.add_collection(PolyCollection(verts, closed=True, facecolors=faces, edgecolors=edges, linewidths=0.6,
+                                     linestyles=styles), autolim=False)
     for n in np.flatnonzero(after[f]):
         xs = ends[f, n, :, :, 0] + shift[n]
         top = float(np.max(ends[f, n, :, :, 1] + radius[n][:, None]))
@@ -400,9 +390,13 @@ def write_preview_gif(
     from shapeverse_warp.progress import bar
 
     for f in bar(range(lay.frame_total), desc=f"drawing {Path(path).name}", unit="frame", disable=not progress):
-        ax.clear()
+        # The previous frame's capsules, labels and ground go; the axes, its ticks and labels stay (ax.clear()
+        # rebuilt every tick and label each frame: half of a frame's time).
+        for artist in [*ax.collections, *ax.texts, *ax.lines, *ax.patches]:
+            artist.remove()
         _draw_panel(ax, segments, lay, f, ghost)
-        ax.set_ylabel("z [m]", fontsize=7)
+        if f == 0:
+            ax.set_ylabel("z [m]", fontsize=7)
         canvas.draw()
         if f == 0:
             # The layout of the first frame serves every frame: no constrained-layout pass per frame (a third
