@@ -207,7 +207,8 @@ class ExportSchema:
     random_bodies: int = 0
     random_seed: int = 1
     body_set: Optional[str] = None  # noqa: UP045
-    # 55 bodies drew a 65-s GIF on a 2-core CPU, 6 bodies 9 s (docs/PERFORMANCE.md, "Evaluation at scale").
+    # The preview of 55 bodies drew for 76-99 s on a 2-core CPU (the GIF 65-83 s), of 6 of them 8-10 s
+    # (docs/PERFORMANCE.md, "Evaluation at scale").
     shown_bodies: int = 6
 
 

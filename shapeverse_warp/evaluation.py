@@ -262,7 +262,7 @@ def write_previews(rollout: Rollout, table: dict, phase_count: int, out_dir: Pat
     """``preview.png`` (and ``preview.gif``) of the rollouts from clip time 0 in ``out_dir``: every body, or for a
     set of more than ``limit`` bodies (``export.shown_bodies``; 0: no limit) the ``limit`` bodies that span it
     (:func:`~shapeverse_warp.body.sets.spanning_subset`), the title saying which. Drawing time grows with the
-    bodies drawn (a GIF of 55 drew for 65 s on a 2-core CPU), so it is bounded by ``limit``, not by the set.
+    bodies drawn (a GIF of 55 drew for 65-83 s on a 2-core CPU, of 6 for 6-7 s), so it is bounded by ``limit``.
 
     Returns:
         ({"preview": path[, "preview_gif": path]}, the names of the bodies drawn).

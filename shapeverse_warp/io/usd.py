@@ -42,7 +42,7 @@ GHOST_OPACITY = 0.3
 PROGRESS_MIN_FRAMES = 300
 """A progress bar is shown when a rollout has at least this many frames (and ``progress=True``)."""
 PROGRESS_MIN_SAMPLES = 3000
-"""... or at least this many characters × frames: 55 characters of 240 frames took 10 s to write on a 2-core CPU."""
+"""... or at least this many characters × frames: 55 characters of 240 frames took 7-12 s on a 2-core CPU."""
 USD_EXTENSIONS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
 """File extension -> USD format written."""
 
