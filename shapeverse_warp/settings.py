@@ -442,8 +442,8 @@ class TrainConfig(_Group):
     ``pretrained:<name>`` or a checkpoint path. ``finetune``: ``ppo`` settings applied on top of the
     group when the run starts from a trained policy (a KL-bounded update, so a small batch cannot undo
     the walk). ``kl_bounded``: false takes the ``ppo`` group as it is for such a run too (the full PPO step;
-    ``train.finetune={}`` cannot say this: hydra merges a mapping into the defaults). ``keep_checkpoints``: the newest checkpoints kept (plus the final one and the one
-    ``latest`` names); 0 keeps all. ``overwrite``: a run directory that already holds a run is refused
+    ``train.finetune={}`` cannot say this: hydra merges a mapping into the defaults). ``keep_checkpoints``:
+    the newest checkpoints kept (plus the final one and the one ``latest`` names); 0 keeps all. ``overwrite``: a run directory that already holds a run is refused
     unless ``resume`` continues it or ``overwrite`` replaces it (its checkpoints, metrics, events and
     evaluation are removed first). ``keep_best`` (with ``keep_best_start_phases``, ``keep_best_seconds``):
     a run from a trained policy ends with ``checkpoints/best.pt``, the best of the start policy and its
@@ -495,7 +495,11 @@ class ExportConfig(_Group):
     ``body.random_seed`` gives bodies the policy never saw) are evaluated besides ``body.bodies``
     (``body.random_count`` is for training only). ``body_set``: null, or a named evaluation set of bodies
     (:data:`shapeverse_warp.body.sets.BODY_SETS`: ``bmi_sweep``, BMI 19–45 within each sex at one stature)
-    rolled out instead of ``body.bodies`` and the random bodies; the report then adds the set's section."""
+    rolled out instead of ``body.bodies`` and the random bodies; the report then adds the set's section.
+    ``shown_bodies``: the most bodies a picture shows (preview.png, preview.gif, Figure 2 of the report): a larger
+    set is shown by that many bodies chosen to span it (:func:`shapeverse_warp.body.sets.spanning_subset`: lowest
+    and highest BMI of each sex, shortest, tallest); the stage, the tables and metrics.json keep every body;
+    0: every body."""
 
     usd: bool = True
     usd_path: str = "rollout.usdc"
@@ -515,6 +519,7 @@ class ExportConfig(_Group):
     random_bodies: int = 0
     random_seed: int = 1
     body_set: str | None = None
+    shown_bodies: int = 6
 
 
 @dataclass
