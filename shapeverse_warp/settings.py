@@ -443,7 +443,8 @@ class TrainConfig(_Group):
     group when the run starts from a trained policy (a KL-bounded update, so a small batch cannot undo
     the walk). ``kl_bounded``: false takes the ``ppo`` group as it is for such a run too (the full PPO step;
     ``train.finetune={}`` cannot say this: hydra merges a mapping into the defaults). ``keep_checkpoints``:
-    the newest checkpoints kept (plus the final one and the one ``latest`` names); 0 keeps all. ``overwrite``: a run directory that already holds a run is refused
+    the newest checkpoints kept (plus the final one and the one ``latest`` names); 0 keeps all.
+    ``overwrite``: a run directory that already holds a run is refused
     unless ``resume`` continues it or ``overwrite`` replaces it (its checkpoints, metrics, events and
     evaluation are removed first). ``keep_best`` (with ``keep_best_start_phases``, ``keep_best_seconds``):
     a run from a trained policy ends with ``checkpoints/best.pt``, the best of the start policy and its
