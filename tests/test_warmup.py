@@ -146,3 +146,28 @@ def test_warm_up_loads_what_the_first_step_compiles(tmp_path):
     before, after = text.split("WARMED", 1)
     assert len(compiled.findall(before)) > 40, json.dumps(compiled.findall(before))
     assert compiled.findall(after) == []
+
+
+def test_an_occupancy_query_in_a_dry_run_is_recorded_not_raised(monkeypatch):
+    """On CUDA, ``wp.get_suggested_block_size`` loads the kernel's module (MuJoCo-Warp's broadphase asks before
+    it launches); inside a dry run that load is deferred. The query must then record the module and answer a
+    block size, not let the deferral escape (it did: every CUDA start with compile workers failed). The CUDA
+    query is stood in for by one that loads the module as Warp's does; the load itself is the real patched
+    one."""
+    from warp._src import context
+
+    from shapeverse_warp.sim import warmup
+
+    def cuda_like_query(kernel, device=None):
+        kernel.module.load(wp.get_device(device))  # what the occupancy API does first on a CUDA device
+        return (768, 132)
+
+    monkeypatch.setattr(context, "get_suggested_block_size", cuda_like_query)
+    record = []
+    with dry_run(record):
+        block, grid = wp.get_suggested_block_size(_write_kernel, "cpu")
+        assert (block, grid) == (warmup.DRY_BLOCK_SIZE, 1)
+        assert context.get_suggested_block_size(_write_kernel, "cpu") == (warmup.DRY_BLOCK_SIZE, 1)
+    assert [m for m, _, _ in record] == [_write_kernel.module, _write_kernel.module]
+    assert context.get_suggested_block_size is cuda_like_query  # restored
+    assert wp.get_suggested_block_size(_write_kernel, "cpu") == (1, 1)  # Warp's own, for the CPU

@@ -94,6 +94,10 @@ def _private():
     return context, types
 
 
+DRY_BLOCK_SIZE = 256
+"""The block size a dry run's occupancy query answers (its module is recorded and loaded all the same)."""
+
+
 @contextlib.contextmanager
 def dry_run(record: list):
     """Within: launches record ``(module, device, block_dim)`` into ``record`` and run nothing, and writes to
@@ -115,9 +119,11 @@ def dry_run(record: list):
     # Every attribute the dry run replaces, with its original (restored afterwards); the launch-like functions
     # exist both in warp's context module and under the public ``wp`` name.
     patched = [(context.Module, "load"), *((array, n) for n in ("_init_new", "zero_", "fill_", "assign")),
-               *((owner, n) for n in ("launch", "copy", "capture_if", "capture_while") for owner in (context, wp))]
+               *((owner, n) for n in ("launch", "copy", "capture_if", "capture_while", "get_suggested_block_size")
+                 for owner in (context, wp))]
     saved = {(owner, name): getattr(owner, name) for owner, name in patched}
     launch, copy, init_new = context.launch, context.copy, array._init_new
+    suggested_block_size = context.get_suggested_block_size
     zero_, fill_, assign = array.zero_, array.fill_, array.assign
     utils = {}
     for name in ("array_scan", "radix_sort_pairs", "segmented_sort_pairs", "runlength_encode", "array_cast"):
@@ -161,6 +167,14 @@ def dry_run(record: list):
         if callable(while_body):
             while_body(**kwargs)
 
+    def dry_suggested_block_size(kernel, device=None):
+        # The CUDA occupancy query loads the kernel's module (MuJoCo-Warp's broadphase asks before its
+        # launch): recorded like a launch, and a default block size for the dry launch that follows.
+        try:
+            return suggested_block_size(kernel, device)
+        except _Deferred:
+            return (DRY_BLOCK_SIZE, 1)
+
     def skipped(*args, **kwargs):
         return None
 
@@ -178,6 +192,8 @@ def dry_run(record: list):
         (wp, "capture_if"): dry_capture_if,
         (context, "capture_while"): dry_capture_while,
         (wp, "capture_while"): dry_capture_while,
+        (context, "get_suggested_block_size"): dry_suggested_block_size,
+        (wp, "get_suggested_block_size"): dry_suggested_block_size,
     }
     patches.update({(wp.utils, name): skipped for name in utils})
     try:
