@@ -43,6 +43,10 @@ MPJPE_BOUND_MM = (115.0, 50.0, 50.0)
 SHAPE_BODIES = ["base", "large_2", {"height": 1.76, "mass": round(45.0 * 1.76**2, 3), "gender": "male",
                                     "name": "m176_bmi45"}]
 SHAPE_MPJPE_BOUND_MM = (115.0, 70.0, 70.0)
+# walk_stride (physiology=stride: the stride pace; not converged, the heavy bodies trade tracking for effort), same
+# bodies, CPU, these 5 s: measured from clip time 0 base 75.3, large_2 109.8, m176_bmi45 97.8 mm; from 1/3 37.0,
+# 57.7, 82.6 mm; from 2/3 31.4, 49.6, 63.4 mm.
+STRIDE_MPJPE_BOUND_MM = (125.0, 95.0, 80.0)
 # walk_population_similar (physiology=similar), measured at its commit (10 s from clip time 0): base 39.2,
 # small_1 37.4, large_2 45.0 mm; over these 5 s and three phases: 31-52 mm.
 SIMILAR_MPJPE_BOUND_MM = 60.0
@@ -106,6 +110,14 @@ def test_shipped_policy_keeps_bodies_walking_from_three_phases():
     assert _physiology("pretrained") == "shape"
     env, rollout = _rollout("population", "pretrained", SHAPE_BODIES)
     _assert_walks(env, rollout, SHAPE_BODIES, SHAPE_MPJPE_BOUND_MM)
+
+
+def test_stride_policy_keeps_walking_with_the_stride_pace():
+    """``pretrained:walk_stride`` under physiology=stride (its reference's stride follows the chosen pace)."""
+    assert _physiology("pretrained:walk_stride") == "stride"
+    env, rollout = _rollout("population", "pretrained:walk_stride", SHAPE_BODIES)
+    assert env.stride_pace
+    _assert_walks(env, rollout, SHAPE_BODIES, STRIDE_MPJPE_BOUND_MM)
 
 
 def test_muscle_population_policy_keeps_walking_with_the_muscle_physiology():
