@@ -28,8 +28,9 @@ writes only the spring part to ``joint_f``, and still reports the total ``τ`` f
 total clamped, ``joint_f`` carries ``clamp(τ) + kd·ω``, so that after the solver's ``−kd·ω`` the joint feels the
 clamped total (to first order in the substep's change of ``ω``).
 
-Per-world layout: joint coordinates and DOFs of world ``w`` start at ``w * coord_count`` and
-``w * dof_count``; inside a world, body ``b``'s joint starts at ``coord_start[b]`` / ``dof_start[b]``.
+Per-world layout (``JointLayout``, kernels/structs.py): joint coordinates and DOFs of world ``w`` start at
+``w * coord_count`` and ``w * dof_count``; inside a world, body ``b``'s joint starts at ``coord_start[b]`` /
+``dof_start[b]``.
 Body 0 is the free root: it is not actuated (its six DOFs get zero force).
 """
 
@@ -37,6 +38,7 @@ import warp as wp
 
 from shapeverse_warp.kernels import joint_types
 from shapeverse_warp.kernels.math import quat_conj, quat_from_rotvec, quat_slerp, quat_to_rotvec, quat_twist_angle
+from shapeverse_warp.kernels.structs import JointLayout
 
 wp.set_module_options({"enable_backward": False})
 
@@ -61,11 +63,7 @@ def spherical_error(q: wp.quat, q_target: wp.quat) -> wp.vec3:
 def pd_joint_torque(
     world: int,
     body: int,
-    joint_type: wp.array(dtype=int),
-    coord_start: wp.array(dtype=int),
-    dof_start: wp.array(dtype=int),
-    coord_count: int,
-    dof_count: int,
+    layout: JointLayout,
     kp: wp.array2d(dtype=float),
     kd: wp.array2d(dtype=float),
     torque_limit: wp.array2d(dtype=float),
@@ -89,9 +87,9 @@ def pd_joint_torque(
     hinge angle in x), plus the state-independent ``feedforward`` torque (parent frame; hinges: x) inside the
     torque limit. The ``kd * ref_vel`` feed-forward is always explicit: it does not depend on the state,
     so it cannot destabilize the step."""
-    jtype = joint_type[body]
-    qs = world * coord_count + coord_start[body]
-    ds = world * dof_count + dof_start[body]
+    jtype = layout.joint_type[body]
+    qs = world * layout.coord_count + layout.coord_start[body]
+    ds = world * layout.dof_count + layout.dof_start[body]
     gain_p = kp[world % kp.shape[0], body]
     gain_d = kd[world % kd.shape[0], body]
     limit = torque_limit[world % torque_limit.shape[0], body]
@@ -169,11 +167,7 @@ def blended_reference(
 @wp.kernel
 def pd_torque_kernel(
     # Model:
-    joint_type: wp.array(dtype=int),
-    coord_start: wp.array(dtype=int),
-    dof_start: wp.array(dtype=int),
-    coord_count: int,
-    dof_count: int,
+    layout: JointLayout,
     kp: wp.array2d(dtype=float),
     kd: wp.array2d(dtype=float),
     torque_limit: wp.array2d(dtype=float),
@@ -208,9 +202,9 @@ def pd_torque_kernel(
     q_ref, angle_ref, vel_ref = blended_reference(world, body, ref_joint_q, ref_joint_angle, ref_joint_vel,
                                                   prev_joint_q, prev_joint_angle, prev_joint_vel, prev_valid, blend,
                                                   frame_dt)
-    pd_joint_torque(world, body, joint_type, coord_start, dof_start, coord_count, dof_count, kp, kd, torque_limit,
-                    damping_in_solver, clamp_total, joint_q, joint_qd, q_ref, angle_ref, vel_ref, limit_lower[body],
-                    limit_upper[body], feedforward[world, body], action, joint_f_out, torque_out)
+    pd_joint_torque(world, body, layout, kp, kd, torque_limit, damping_in_solver, clamp_total, joint_q, joint_qd,
+                    q_ref, angle_ref, vel_ref, limit_lower[body], limit_upper[body], feedforward[world, body], action,
+                    joint_f_out, torque_out)
 
 
 @wp.kernel
@@ -244,8 +238,7 @@ def invalidate_reference_kernel(world_mask: wp.array(dtype=int), prev_valid: wp.
 @wp.kernel
 def gravity_compensation_kernel(
     # Model:
-    joint_type: wp.array(dtype=int),
-    joint_axis: wp.array(dtype=wp.vec3),
+    layout: JointLayout,
     parents: wp.array(dtype=int),
     subtree: wp.array2d(dtype=int),
     body_mass: wp.array2d(dtype=float),
@@ -266,7 +259,7 @@ def gravity_compensation_kernel(
     """
     world, body = wp.tid()
     body_count = feedforward_out.shape[1]
-    jtype = joint_type[body]
+    jtype = layout.joint_type[body]
     if jtype != JOINT_SPHERICAL and jtype != JOINT_REVOLUTE:
         feedforward_out[world, body] = wp.vec3(0.0, 0.0, 0.0)
         return
@@ -285,14 +278,13 @@ def gravity_compensation_kernel(
     if jtype == JOINT_SPHERICAL:
         feedforward_out[world, body] = tau_parent
     else:
-        feedforward_out[world, body] = wp.vec3(wp.dot(tau_parent, joint_axis[body]), 0.0, 0.0)
+        feedforward_out[world, body] = wp.vec3(wp.dot(tau_parent, layout.joint_axis[body]), 0.0, 0.0)
 
 
 @wp.kernel
 def reference_targets_kernel(
     # Model:
-    joint_type: wp.array(dtype=int),
-    joint_axis: wp.array(dtype=wp.vec3),
+    layout: JointLayout,
     # State in:
     ref_local_q: wp.array2d(dtype=wp.quat),
     ref_local_ang_vel: wp.array2d(dtype=wp.vec3),
@@ -307,9 +299,10 @@ def reference_targets_kernel(
     q = ref_local_q[env, b]
     w = ref_local_ang_vel[env, b]
     target_q_out[env, b] = q
-    if joint_type[b] == JOINT_REVOLUTE:
-        target_angle_out[env, b] = quat_twist_angle(q, joint_axis[b])
-        target_vel_out[env, b] = wp.vec3(wp.dot(w, joint_axis[b]), 0.0, 0.0)
+    if layout.joint_type[b] == JOINT_REVOLUTE:
+        axis = layout.joint_axis[b]
+        target_angle_out[env, b] = quat_twist_angle(q, axis)
+        target_vel_out[env, b] = wp.vec3(wp.dot(w, axis), 0.0, 0.0)
     else:
         target_angle_out[env, b] = 0.0
         target_vel_out[env, b] = w

@@ -2,8 +2,9 @@
 (deterministic, no atomics), one output column per term.
 
 The columns are named (``REWARD_TERMS``; ``TERM_*`` are their indices as Warp constants), and the static
-parameters travel in one struct, :class:`RewardModel`. The sums over bodies are ``@wp.func``s (pose and velocity
-errors, joint effort, COM difference, end-effector error); ``reward_kernel`` combines them into the terms.
+parameters travel in one struct, :class:`RewardModel` (filled host-side by ``kernels.structs.filled``). The
+sums over bodies are ``@wp.func``s (pose and velocity errors, joint effort, COM difference, end-effector
+error); ``reward_kernel`` combines them into the terms.
 Quaternions are x, y, z, w; state arrays have shape (env_count, body_count) (kernels/sim_state.py,
 shapeverse_warp/motion/retarget.py).
 """
@@ -85,6 +86,13 @@ class RewardModel:
     end_effectors: wp.array(dtype=int)
     torque_limit: wp.array2d(dtype=float)
     joint_weight: wp.array(dtype=float)
+
+
+IMITATION_WEIGHTS = ("weight_pose", "weight_velocity", "weight_end_effector", "weight_com")
+"""The :class:`RewardModel` fields of the imitation weights, in the order of ``reward.weights``."""
+
+IMITATION_SCALES = ("scale_pose", "scale_velocity", "scale_end_effector", "scale_com")
+"""The :class:`RewardModel` fields of the imitation scales, in the order of ``reward.scales``."""
 
 
 @wp.func
@@ -258,29 +266,3 @@ def reward_kernel(
     terms_out[env, TERM_TIMING] = r_timing
     reward_out[env] = total
 
-
-def reward_model(weights, scales, energy_k: float, effort_mode: int, effort_k: float, feet_mode: int,
-                 lateral_freedom: float, timing_scale: float, subtree_mass, body_mass, body_com, end_effectors,
-                 torque_limit, joint_weight, effort_per_metre: bool = False,
-                 timing_theta: bool = False) -> RewardModel:
-    """A :class:`RewardModel` from the imitation weights and scales (pose, velocity, end effector, com; 4
-    each), the energy parameters and the Warp arrays it reads (held, not copied)."""
-    model = RewardModel()
-    model.weight_pose, model.weight_velocity, model.weight_end_effector, model.weight_com = (
-        float(w) for w in weights)
-    model.scale_pose, model.scale_velocity, model.scale_end_effector, model.scale_com = (float(s) for s in scales)
-    model.energy_k = float(energy_k)
-    model.effort_mode = int(effort_mode)
-    model.effort_k = float(effort_k)
-    model.feet_mode = int(feet_mode)
-    model.lateral_freedom = float(lateral_freedom)
-    model.timing_scale = float(timing_scale)
-    model.effort_per_metre = int(bool(effort_per_metre))
-    model.timing_theta = int(bool(timing_theta))
-    model.subtree_mass = subtree_mass
-    model.body_mass = body_mass
-    model.body_com = body_com
-    model.end_effectors = end_effectors
-    model.torque_limit = torque_limit
-    model.joint_weight = joint_weight
-    return model

@@ -1,10 +1,10 @@
 """Conversions between the canonical per-body state and the engine's generalized coordinates.
 
-Engine layout (Newton): per world, ``coord_count`` joint coordinates and ``dof_count`` DOFs; body ``b``'s
-joint starts at ``coord_start[b]`` / ``dof_start[b]``. Free root: 7 coordinates (position [m], quaternion
-x, y, z, w) and 6 DOFs (COM linear velocity [m/s], angular velocity [rad/s], both world frame). Ball: 4
-coordinates (local quaternion), 3 DOFs (angular velocity in the parent frame). Revolute: 1 coordinate
-(angle [rad] about the hinge axis), 1 DOF.
+Engine layout (Newton; the kernels take it as one ``JointLayout``, kernels/structs.py): per world,
+``coord_count`` joint coordinates and ``dof_count`` DOFs; body ``b``'s joint starts at ``coord_start[b]`` /
+``dof_start[b]``. Free root: 7 coordinates (position [m], quaternion x, y, z, w) and 6 DOFs (COM linear
+velocity [m/s], angular velocity [rad/s], both world frame). Ball: 4 coordinates (local quaternion), 3 DOFs
+(angular velocity in the parent frame). Revolute: 1 coordinate (angle [rad] about the hinge axis), 1 DOF.
 
 Canonical state (package side), shape (world_count, body_count): local joint rotations as quaternions
 (hinges as rotations about their axis), joint angular velocities in the parent frame; for the root, its
@@ -15,6 +15,7 @@ import warp as wp
 
 from shapeverse_warp.kernels import joint_types
 from shapeverse_warp.kernels.math import quat_twist_angle
+from shapeverse_warp.kernels.structs import JointLayout
 
 wp.set_module_options({"enable_backward": False})
 
@@ -26,12 +27,7 @@ JOINT_REVOLUTE = wp.constant(joint_types.JOINT_REVOLUTE)
 @wp.kernel
 def set_joint_state_kernel(
     # Model:
-    joint_type: wp.array(dtype=int),
-    joint_axis: wp.array(dtype=wp.vec3),
-    coord_start: wp.array(dtype=int),
-    dof_start: wp.array(dtype=int),
-    coord_count: int,
-    dof_count: int,
+    layout: JointLayout,
     root_com: wp.array(dtype=wp.vec3),
     # State in:
     world_mask: wp.array(dtype=int),
@@ -49,11 +45,11 @@ def set_joint_state_kernel(
     world, body = wp.tid()
     if world_mask[world] == 0:
         return
-    qs = world * coord_count + coord_start[body]
-    ds = world * dof_count + dof_start[body]
+    qs = world * layout.coord_count + layout.coord_start[body]
+    ds = world * layout.dof_count + layout.dof_start[body]
     q = local_q[world, body]
     w = local_ang_vel[world, body]
-    jtype = joint_type[body]
+    jtype = layout.joint_type[body]
     if jtype == JOINT_FREE:
         p = root_pos[world]
         com_world = wp.quat_rotate(q, root_com[world % root_com.shape[0]])
@@ -70,7 +66,7 @@ def set_joint_state_kernel(
         for k in range(3):
             joint_qd_out[ds + k] = w[k]
     else:
-        axis = joint_axis[body]
+        axis = layout.joint_axis[body]
         joint_q_out[qs] = quat_twist_angle(q, axis)
         joint_qd_out[ds] = wp.dot(w, axis)
 
@@ -78,12 +74,7 @@ def set_joint_state_kernel(
 @wp.kernel
 def get_body_state_kernel(
     # Model:
-    joint_type: wp.array(dtype=int),
-    joint_axis: wp.array(dtype=wp.vec3),
-    coord_start: wp.array(dtype=int),
-    dof_start: wp.array(dtype=int),
-    coord_count: int,
-    dof_count: int,
+    layout: JointLayout,
     body_com: wp.array2d(dtype=wp.vec3),
     # State in:
     world_mask: wp.array(dtype=int),
@@ -118,9 +109,9 @@ def get_body_state_kernel(
     body_quat_out[world, body] = r
     body_lin_vel_out[world, body] = v_com - wp.cross(w, com_world)
     body_ang_vel_out[world, body] = w
-    qs = world * coord_count + coord_start[body]
-    ds = world * dof_count + dof_start[body]
-    jtype = joint_type[body]
+    qs = world * layout.coord_count + layout.coord_start[body]
+    ds = world * layout.dof_count + layout.dof_start[body]
+    jtype = layout.joint_type[body]
     if jtype == JOINT_FREE:
         local_q_out[world, body] = r
         local_ang_vel_out[world, body] = w
@@ -130,7 +121,7 @@ def get_body_state_kernel(
         )
         local_ang_vel_out[world, body] = wp.vec3(joint_qd[ds + 0], joint_qd[ds + 1], joint_qd[ds + 2])
     else:
-        axis = joint_axis[body]
+        axis = layout.joint_axis[body]
         local_q_out[world, body] = wp.quat_from_axis_angle(axis, joint_q[qs])
         local_ang_vel_out[world, body] = axis * joint_qd[ds]
 
@@ -138,8 +129,7 @@ def get_body_state_kernel(
 @wp.kernel
 def hold_root_kernel(
     # Model:
-    coord_count: int,
-    dof_count: int,
+    layout: JointLayout,
     # State in:
     hold_mask: wp.array(dtype=int),
     hold_coords: wp.array2d(dtype=float),
@@ -152,6 +142,6 @@ def hold_root_kernel(
     if hold_mask[world] == 0:
         return
     for k in range(7):
-        joint_q_out[world * coord_count + k] = hold_coords[world, k]
+        joint_q_out[world * layout.coord_count + k] = hold_coords[world, k]
     for k in range(6):
-        joint_qd_out[world * dof_count + k] = 0.0
+        joint_qd_out[world * layout.dof_count + k] = 0.0

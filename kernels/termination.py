@@ -1,8 +1,8 @@
 """Termination kernels of the imitation task: why each env's episode ends, one thread per env.
 
 Cause codes (``cause_out``): ``CAUSE_NONE`` (running) and, from 1, the causes of ``TERMINATION_CAUSES``
-in order. The static parameters travel in one struct, :class:`TerminationModel`. Quaternions are x, y, z,
-w; state arrays have shape (env_count, body_count).
+in order. The static parameters travel in one struct, :class:`TerminationModel` (filled host-side by
+``kernels.structs.filled``). Quaternions are x, y, z, w; state arrays have shape (env_count, body_count).
 
 The per-body checks are one ``@wp.func`` (``body_checks``); ``termination_kernel`` picks the cause.
 ``capsule_lowest_z`` (a capsule's lowest point) is the one definition, also used by the reference's root
@@ -172,25 +172,3 @@ def sanitize_invalid_kernel(
     for k in range(final_obs_out.shape[1]):
         final_obs_out[env, k] = 0.0
 
-
-def termination_model(standing_height, pelvis_fraction: float, head_fraction: float, head_index: int,
-                      contact_height: float, is_foot, capsule_center, capsule_axis, capsule_half_length,
-                      capsule_radius, tracking_threshold: float, max_episode_length: int, velocity_bound: float,
-                      enable_early_termination: int) -> TerminationModel:
-    """A :class:`TerminationModel` from its parameters and the Warp arrays it reads (held, not copied)."""
-    model = TerminationModel()
-    model.standing_height = standing_height
-    model.pelvis_fraction = float(pelvis_fraction)
-    model.head_fraction = float(head_fraction)
-    model.head_index = int(head_index)
-    model.contact_height = float(contact_height)
-    model.is_foot = is_foot
-    model.capsule_center = capsule_center
-    model.capsule_axis = capsule_axis
-    model.capsule_half_length = capsule_half_length
-    model.capsule_radius = capsule_radius
-    model.tracking_threshold = float(tracking_threshold)
-    model.max_episode_length = int(max_episode_length)
-    model.velocity_bound = float(velocity_bound)
-    model.enable_early_termination = int(enable_early_termination)
-    return model

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 from bodies import make_bodies
+from layouts import layout_struct
 from sim_driver import SimDriver
 from test_sim import _random_pose, _set_pose
 from test_sim_state import _fk
@@ -33,8 +34,8 @@ def test_gravity_compensation_kernel_matches_twin(device, rng):
     out = wp.zeros((n, BODY_COUNT), dtype=wp.vec3, device=device)
     body_q = np.concatenate([pos, quat], axis=-1).reshape(-1, 7).astype(np.float32)
     wp.launch(kpd.gravity_compensation_kernel, dim=(n, BODY_COUNT), device=device, outputs=[out], inputs=[
-        wp.array(joint_types(), dtype=int, device=device), wp.array(joint_axes(), dtype=wp.vec3, device=device),
-        wp.array(parents, dtype=int, device=device), wp.array(subtree, dtype=int, device=device),
+        layout_struct(joint_types(), device=device), wp.array(parents, dtype=int, device=device),
+        wp.array(subtree, dtype=int, device=device),
         wp.array(bodies.mass.astype(np.float32), dtype=float, device=device),
         wp.array(bodies.com.astype(np.float32), dtype=wp.vec3, device=device), wp.vec3(*gravity),
         wp.array(body_q, dtype=wp.transform, device=device)])

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import warp as wp
+from layouts import layout_struct
 
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.select import resolve_bodies
@@ -26,6 +27,7 @@ from shapeverse_warp.kernels.reference import reward as rrew
 from shapeverse_warp.kernels.reference import termination as rterm
 from shapeverse_warp.kernels.reference import timing as rtime
 from shapeverse_warp.kernels.reference.math import quat_from_axis_angle, quat_from_rotvec, quat_mul
+from shapeverse_warp.kernels.structs import filled
 
 B = skeleton.BODY_COUNT
 f32 = np.float32
@@ -70,9 +72,12 @@ def _launch_reward(dim, weights, scales, energy_k, theta, subtree_mass, body_mas
                    state, outputs, effort_per_metre=False, timing_theta=False, stride=None):
     """``reward_kernel`` with its ``RewardModel`` built from the named parameters; ``state``: the character
     and reference arrays of its State-in group, in order."""
-    model = krew.reward_model(weights, scales, energy_k, effort_mode, effort_k, feet_mode, lateral_freedom,
-                              timing_scale, subtree_mass, body_mass, body_com, end_effectors, torque_limit,
-                              joint_weight, effort_per_metre=effort_per_metre, timing_theta=timing_theta)
+    model = filled(krew.RewardModel, **dict(zip(krew.IMITATION_WEIGHTS, weights, strict=True)),
+                   **dict(zip(krew.IMITATION_SCALES, scales, strict=True)), energy_k=energy_k, effort_mode=effort_mode,
+                   effort_k=effort_k, feet_mode=feet_mode, lateral_freedom=lateral_freedom, timing_scale=timing_scale,
+                   effort_per_metre=effort_per_metre, timing_theta=timing_theta, subtree_mass=subtree_mass,
+                   body_mass=body_mass, body_com=body_com, end_effectors=end_effectors, torque_limit=torque_limit,
+                   joint_weight=joint_weight)
     stride = wp.array(np.ones(rate.shape[0], f32), dtype=float) if stride is None else stride
     wp.launch(krew.reward_kernel, dim=dim, inputs=[model, theta, rate, stride, *state], outputs=outputs)
 
@@ -418,10 +423,13 @@ def _launch_termination(model, state, pelvis_fraction=0.3, head_fraction=0.5, co
                         tracking=0.25, max_len=300, velocity_bound=50.0, early=1):
     env_count = state["body_pos"].shape[0]
     outs = [_poison(env_count, int) for _ in range(3)]
-    params = kterm.termination_model(
-        _f(model["standing_height"]), pelvis_fraction, head_fraction, skeleton.body_index("head"), contact_height,
-        _i(model["is_foot"]), _v3(model["capsule_center"]), _v3(model["capsule_axis"]),
-        _f(model["capsule_half_length"]), _f(model["capsule_radius"]), tracking, max_len, velocity_bound, early)
+    params = filled(
+        kterm.TerminationModel, standing_height=_f(model["standing_height"]), pelvis_fraction=pelvis_fraction,
+        head_fraction=head_fraction, head_index=skeleton.body_index("head"), contact_height=contact_height,
+        is_foot=_i(model["is_foot"]), capsule_center=_v3(model["capsule_center"]),
+        capsule_axis=_v3(model["capsule_axis"]), capsule_half_length=_f(model["capsule_half_length"]),
+        capsule_radius=_f(model["capsule_radius"]), tracking_threshold=tracking, max_episode_length=max_len,
+        velocity_bound=velocity_bound, enable_early_termination=early)
     wp.launch(kterm.termination_kernel, dim=env_count, inputs=[
         params, _v3(state["body_pos"]), _q(state["body_quat"]), _v3(state["body_lin_vel"]), _v3(state["body_ang_vel"]),
         _v3(state["ref_body_pos"]), _i(state["episode_length"])], outputs=outs)
@@ -646,8 +654,8 @@ def test_action_and_target_kernels_match_twins(device, rng):
     axes = skeleton.joint_axes()
     ref_w = rng.normal(size=(env_count, B, 3))
     tq, ta, tv = _poison((env_count, B), wp.quat), _poison((env_count, B)), _poison((env_count, B), wp.vec3)
-    wp.launch(kpd.reference_targets_kernel, dim=(env_count, B), inputs=[_i(types), _v3(axes), _q(ref_q), _v3(ref_w)],
-              outputs=[tq, ta, tv])
+    wp.launch(kpd.reference_targets_kernel, dim=(env_count, B), inputs=[layout_struct(types, axes=axes), _q(ref_q),
+                                                                    _v3(ref_w)], outputs=[tq, ta, tv])
     want_q, want_a, want_v = rpd.reference_targets(types, axes, ref_q, ref_w)
     np.testing.assert_allclose(tq.numpy(), want_q, rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(ta.numpy(), want_a, rtol=1e-5, atol=1e-6)

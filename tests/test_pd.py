@@ -4,18 +4,14 @@ second-order response."""
 import numpy as np
 import pytest
 import warp as wp
+from layouts import layout_struct, newton_layout
 
 from shapeverse_warp.body.skeleton import BODY_COUNT, JOINT_FREE, JOINT_REVOLUTE, JOINT_SPHERICAL, joint_types
 from shapeverse_warp.kernels import pd as kpd
 from shapeverse_warp.kernels.reference import pd as rpd
 
-
-def _layout(types):
-    widths_q = np.where(types == JOINT_FREE, 7, np.where(types == JOINT_REVOLUTE, 1, 4))
-    widths_d = np.where(types == JOINT_FREE, 6, np.where(types == JOINT_REVOLUTE, 1, 3))
-    coord_start = np.concatenate([[0], np.cumsum(widths_q)[:-1]]).astype(np.int32)
-    dof_start = np.concatenate([[0], np.cumsum(widths_d)[:-1]]).astype(np.int32)
-    return coord_start, dof_start, int(widths_q.sum()), int(widths_d.sum())
+HINGE_AXES = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+"""Joint axes of the two-joint layouts below (the PD kernel reads none: hinge angles are coordinates)."""
 
 
 def _unit_quats(rng, shape):
@@ -28,7 +24,7 @@ def _unit_quats(rng, shape):
 @pytest.mark.parametrize("damping_in_solver", [0, 1])
 def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking, clamp_total):
     types = joint_types()
-    cs, ds, cc, dc = _layout(types)
+    cs, ds, cc, dc = newton_layout(types)
     world_count = 3
     joint_q = rng.normal(size=world_count * cc)
     for w in range(world_count):
@@ -50,8 +46,8 @@ def test_pd_kernel_matches_twin(device, rng, damping_in_solver, tracking, clamp_
     if not tracking:
         ref_vel[:] = 0.0
     inputs = [
-        wp.array(types, dtype=int), wp.array(cs, dtype=int), wp.array(ds, dtype=int), cc, dc,
-        wp.array(kp.astype(f32), dtype=float), wp.array(kd.astype(f32), dtype=float),
+        layout_struct(types, cs, ds, cc, dc), wp.array(kp.astype(f32), dtype=float),
+        wp.array(kd.astype(f32), dtype=float),
         wp.array(limit.astype(f32), dtype=float), damping_in_solver, clamp_total,
         wp.array(joint_q.astype(f32), dtype=float), wp.array(joint_qd.astype(f32), dtype=float),
         wp.array(ref_q.astype(f32), dtype=wp.quat), wp.array(ref_angle.astype(f32), dtype=float),
@@ -124,8 +120,8 @@ def test_reference_target_travels_through_the_frame(device, previous_valid):
         torque = wp.zeros((1, 2), dtype=wp.vec3, device=device)
         wp.launch(kpd.pd_torque_kernel, dim=(1, 2), device=device,
                   outputs=[wp.zeros(dc, dtype=float, device=device), torque], inputs=[
-                      wp.array(types, dtype=int, device=device), wp.array(cs, dtype=int, device=device),
-                      wp.array(ds, dtype=int, device=device), cc, dc, array([[kp, kp]]), array([[50.0, 50.0]]),
+                      layout_struct(types, cs, ds, cc, dc, axes=HINGE_AXES, device=device), array([[kp, kp]]),
+                      array([[50.0, 50.0]]),
                       array([[1.0e4, 1.0e4]]), 0, 0,
                       array(np.r_[rotation(earlier), earlier]), array(np.r_[omega * axis, omega]),
                       array([[rotation(angle), [0, 0, 0, 1]]], wp.quat), array([[0.0, angle]]),
@@ -176,8 +172,8 @@ def test_pd_hinge_step_response_matches_closed_form(device, damping_in_solver):
     state, state_next, control = model.state(), model.state(), model.control()
 
     one = {"dtype": float}
-    inputs = [wp.array([JOINT_REVOLUTE], dtype=int), wp.array([0], dtype=int), wp.array([0], dtype=int), 1, 1,
-              wp.array([[kp]], **one), wp.array([[kd]], **one), wp.array([[1.0e3]], **one), damping_in_solver, 0]
+    inputs = [layout_struct([JOINT_REVOLUTE], [0], [0], 1, 1, axes=HINGE_AXES[1:]), wp.array([[kp]], **one),
+              wp.array([[kd]], **one), wp.array([[1.0e3]], **one), damping_in_solver, 0]
     ref_q = wp.array(np.array([[[0.0, 0.0, 0.0, 1.0]]], np.float32), dtype=wp.quat)
     ref_angle = wp.array([[theta_target - 0.1]], **one)
     action = wp.array(np.array([[[0.1, 0.0, 0.0]]], np.float32), dtype=wp.vec3)  # target = reference + action
@@ -228,8 +224,8 @@ def test_targets_beyond_the_joint_limits_are_clamped(device):
     identity = [[[0, 0, 0, 1], [0, 0, 0, 1]]]
     wp.launch(kpd.pd_torque_kernel, dim=(1, 2), device=device,
               outputs=[wp.zeros(dc, dtype=float, device=device), torque], inputs=[
-                  wp.array(types, dtype=int, device=device), wp.array(cs, dtype=int, device=device),
-                  wp.array(ds, dtype=int, device=device), cc, dc, array([[kp, kp]]), array([[40.0, 40.0]]),
+                  layout_struct(types, cs, ds, cc, dc, axes=HINGE_AXES, device=device), array([[kp, kp]]),
+                  array([[40.0, 40.0]]),
                   array([[1.0e4, 1.0e4]]), 1, 0, array([0, 0, 0, 1, 0]), array([0, 0, 0, 0]),
                   array(identity, wp.quat), array([[0.0, 0.0]]), wp.zeros((1, 2), dtype=wp.vec3, device=device),
                   array(identity, wp.quat), array([[0.0, 0.0]]), wp.zeros((1, 2), dtype=wp.vec3, device=device),
@@ -266,8 +262,8 @@ def test_total_torque_clamp_holds_a_saturated_hinge_at_its_limit(device, damping
         reported = []
         for _ in range(300):
             wp.launch(kpd.pd_torque_kernel, dim=(1, 1), inputs=[
-                wp.array([JOINT_REVOLUTE], dtype=int), wp.array([0], dtype=int), wp.array([0], dtype=int), 1, 1,
-                wp.array([[kp]], **one), wp.array([[kd]], **one), wp.array([[limit]], **one), damping_in_solver,
+                layout_struct([JOINT_REVOLUTE], [0], [0], 1, 1, axes=HINGE_AXES[1:]), wp.array([[kp]], **one),
+                wp.array([[kd]], **one), wp.array([[limit]], **one), damping_in_solver,
                 clamp_total, state.joint_q, state.joint_qd, identity, target, zeros3, identity, target, zeros3,
                 wp.zeros(1, dtype=int), 1.0, dt, wp.array(np.full((1, 3), -1e6, np.float32), dtype=wp.vec3),
                 wp.array(np.full((1, 3), 1e6, np.float32), dtype=wp.vec3), zeros3, zeros3],

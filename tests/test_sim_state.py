@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import warp as wp
 from bodies import make_bodies
+from layouts import layout_struct, newton_layout
 
-from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, JOINT_FREE, JOINT_REVOLUTE, joint_axes, joint_types
+from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, JOINT_REVOLUTE, joint_axes, joint_types
 from shapeverse_warp.kernels import sim_state as ks
 from shapeverse_warp.kernels.reference import sim_state as rs
 from shapeverse_warp.kernels.reference.math import quat_from_axis_angle, quat_mul, quat_rotate
@@ -14,13 +15,9 @@ ATOL = 2e-5
 
 
 def _layout():
-    """Newton's per-world layout of the skeleton: free 7/6, ball 4/3, hinge 1/1 coordinates/DOFs."""
+    """The skeleton's types and axes with Newton's per-world layout (``layouts.newton_layout``)."""
     types = joint_types()
-    widths_q = np.where(types == JOINT_FREE, 7, np.where(types == JOINT_REVOLUTE, 1, 4))
-    widths_d = np.where(types == JOINT_FREE, 6, np.where(types == JOINT_REVOLUTE, 1, 3))
-    coord_start = np.concatenate([[0], np.cumsum(widths_q)[:-1]]).astype(np.int32)
-    dof_start = np.concatenate([[0], np.cumsum(widths_d)[:-1]]).astype(np.int32)
-    return types, joint_axes(), coord_start, dof_start, int(widths_q.sum()), int(widths_d.sum())
+    return (types, joint_axes(), *newton_layout(types))
 
 
 def _unit_quats(rng, shape):
@@ -51,8 +48,8 @@ def test_set_joint_state_matches_twin(device, rng):
     joint_q = wp.array(q0.astype(np.float32), dtype=float)
     joint_qd = wp.array(qd0.astype(np.float32), dtype=float)
     wp.launch(ks.set_joint_state_kernel, dim=(world_count, BODY_COUNT), inputs=[
-        wp.array(types, dtype=int), wp.array(axes, dtype=wp.vec3), wp.array(cs, dtype=int), wp.array(ds, dtype=int),
-        cc, dc, wp.array(root_com.astype(np.float32), dtype=wp.vec3), wp.array(mask, dtype=int),
+        layout_struct(types, cs, ds, cc, dc, axes), wp.array(root_com.astype(np.float32), dtype=wp.vec3),
+        wp.array(mask, dtype=int),
         wp.array(root_pos.astype(np.float32), dtype=wp.vec3), wp.array(root_vel.astype(np.float32), dtype=wp.vec3),
         wp.array(local_q.astype(np.float32), dtype=wp.quat), wp.array(local_w.astype(np.float32), dtype=wp.vec3),
     ], outputs=[joint_q, joint_qd])
@@ -77,8 +74,8 @@ def test_get_body_state_matches_twin(device, rng):
     outs = [wp.array(np.full((world_count, BODY_COUNT, k), np.nan, np.float32), dtype=t)
             for k, t in ((3, wp.vec3), (4, wp.quat), (3, wp.vec3), (3, wp.vec3), (4, wp.quat), (3, wp.vec3))]
     wp.launch(ks.get_body_state_kernel, dim=(world_count, BODY_COUNT), inputs=[
-        wp.array(types, dtype=int), wp.array(axes, dtype=wp.vec3), wp.array(cs, dtype=int), wp.array(ds, dtype=int),
-        cc, dc, wp.array(body_com.astype(np.float32), dtype=wp.vec3), wp.array(world_mask, dtype=int),
+        layout_struct(types, cs, ds, cc, dc, axes), wp.array(body_com.astype(np.float32), dtype=wp.vec3),
+        wp.array(world_mask, dtype=int),
         wp.array(body_q.astype(np.float32), dtype=wp.transform),
         wp.array(body_qd.astype(np.float32), dtype=wp.spatial_vector),
         wp.array(joint_q.astype(np.float32), dtype=float), wp.array(joint_qd.astype(np.float32), dtype=float),
@@ -91,7 +88,7 @@ def test_get_body_state_matches_twin(device, rng):
 
 
 def test_hold_root_matches_twin(device, rng):
-    _, _, _, _, cc, dc = _layout()
+    types, axes, cs, ds, cc, dc = _layout()
     world_count = 4
     mask = np.array([0, 1, 1, 0], dtype=np.int32)
     coords = rng.normal(size=(world_count, 7))
@@ -102,7 +99,8 @@ def test_hold_root_matches_twin(device, rng):
     joint_q = wp.array(q0.astype(np.float32), dtype=float)
     joint_qd = wp.array(qd0.astype(np.float32), dtype=float)
     wp.launch(ks.hold_root_kernel, dim=world_count, inputs=[
-        cc, dc, wp.array(mask, dtype=int), wp.array(coords.astype(np.float32), dtype=float)],
+        layout_struct(types, cs, ds, cc, dc, axes), wp.array(mask, dtype=int),
+        wp.array(coords.astype(np.float32), dtype=float)],
         outputs=[joint_q, joint_qd])
     ref_q, ref_qd = rs.hold_root(cc, dc, mask, coords, q0, qd0)
     assert np.isfinite(joint_q.numpy()).all() and np.isfinite(joint_qd.numpy()).all()

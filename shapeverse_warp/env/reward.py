@@ -17,6 +17,7 @@ from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import reset as kreset
 from shapeverse_warp.kernels import reward as kreward
 from shapeverse_warp.kernels.reward import REWARD_COLUMN, REWARD_TERMS
+from shapeverse_warp.kernels.structs import filled
 from shapeverse_warp.settings import RewardConfig
 
 __all__ = ["REWARD_COLUMN", "REWARD_TERMS", "Reward", "theta_of"]
@@ -79,11 +80,16 @@ class Reward:
         self.theta = wp.array(self.theta_np, dtype=float, device=dev)
         self._subtree_mass = wp.array(bodies.subtree_mass.astype(np.float32), dtype=float, device=dev)
         cfg = self.cfg
-        self.model = kreward.reward_model(
-            np.asarray(cfg.weights, dtype=np.float32), np.asarray(cfg.scales, dtype=np.float32), cfg.energy_k,
-            int(cfg.energy == "effort"), cfg.effort_k, int(cfg.feet == "heading"), cfg.lateral_freedom,
-            cfg.timing_scale, self._subtree_mass, body_mass, body_com, self._end_effectors, self._torque_limit,
-            self._joint_weight, effort_per_metre=cfg.effort_per == "metre", timing_theta=cfg.timing_theta)
+        weights = np.asarray(cfg.weights, dtype=np.float32)
+        scales = np.asarray(cfg.scales, dtype=np.float32)
+        self.model = filled(
+            kreward.RewardModel, **dict(zip(kreward.IMITATION_WEIGHTS, weights, strict=True)),
+            **dict(zip(kreward.IMITATION_SCALES, scales, strict=True)), energy_k=cfg.energy_k,
+            effort_mode=cfg.energy == "effort", effort_k=cfg.effort_k, feet_mode=cfg.feet == "heading",
+            lateral_freedom=cfg.lateral_freedom, timing_scale=cfg.timing_scale,
+            effort_per_metre=cfg.effort_per == "metre", timing_theta=cfg.timing_theta,
+            subtree_mass=self._subtree_mass, body_mass=body_mass, body_com=body_com,
+            end_effectors=self._end_effectors, torque_limit=self._torque_limit, joint_weight=self._joint_weight)
 
     def set_theta(self, theta) -> None:
         """Fixes θ per env (a scalar or one value per env) in place of the shape mapping, with no sampling at

@@ -9,6 +9,7 @@ import warp as wp
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.kernels import termination as kterm
+from shapeverse_warp.kernels.structs import filled
 from shapeverse_warp.kernels.termination import TERMINATION_CAUSES
 from shapeverse_warp.settings import EnvConfig
 
@@ -45,11 +46,14 @@ class Termination:
         self._capsule_half = wp.array(bodies.capsule_half_length.astype(f32), dtype=float, device=dev)
         self._capsule_radius = wp.array(bodies.capsule_radius.astype(f32), dtype=float, device=dev)
         cfg = self.cfg
-        self.model = kterm.termination_model(
-            self._standing_height, cfg.pelvis_fraction, cfg.head_fraction, skeleton.body_index("head"),
-            cfg.contact_height, self._is_foot, self._capsule_center, self._capsule_axis, self._capsule_half,
-            self._capsule_radius, cfg.tracking_threshold, cfg.max_episode_length, cfg.velocity_bound,
-            int(cfg.early_termination))
+        self.model = filled(
+            kterm.TerminationModel, standing_height=self._standing_height, pelvis_fraction=cfg.pelvis_fraction,
+            head_fraction=cfg.head_fraction, head_index=skeleton.body_index("head"),
+            contact_height=cfg.contact_height, is_foot=self._is_foot, capsule_center=self._capsule_center,
+            capsule_axis=self._capsule_axis, capsule_half_length=self._capsule_half,
+            capsule_radius=self._capsule_radius, tracking_threshold=cfg.tracking_threshold,
+            max_episode_length=cfg.max_episode_length, velocity_bound=cfg.velocity_bound,
+            enable_early_termination=cfg.early_termination)
 
     def launch(self, character, reference, episode_length: wp.array, done_out: wp.array, time_out_out: wp.array,
                cause_out: wp.array) -> None:

@@ -38,6 +38,7 @@ from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.geometry import segment_distance
 from shapeverse_warp.kernels import pd as pd_kernels
 from shapeverse_warp.kernels import sim_state
+from shapeverse_warp.kernels.structs import JointLayout, filled
 from shapeverse_warp.maths import quat_z_to
 from shapeverse_warp.settings import DEFAULT_GAINS, JOINT_GROUP, ControlConfig, SimConfig
 from shapeverse_warp.sim.control import PDControl
@@ -133,6 +134,9 @@ class CharacterWorlds:
         body_count: bodies per character B (22).
         model, solver: the Newton objects.
         joint_type, joint_types_np: per-body joint type as simulated (Warp int array and NumPy copy, (B,)).
+        layout: the engine's joint layout (``kernels.structs.JointLayout``: joint types and axes, coordinate
+            and DOF starts and counts), built once with the model and passed to every joint kernel.
+        coord_count, dof_count: joint coordinates / DOFs per world.
         body_mass: per-world body masses [kg], shape (N, B) (the one copy the package reads: PD gravity
             compensation, the reward's COM).
         body_com: per-world body COM in the body frame [m], shape (N, B) vec3.
@@ -252,6 +256,9 @@ class CharacterWorlds:
         self._dof_start_np = qd_start[:bc]
         self.joint_type = wp.array(self.joint_types_np, dtype=int, device=self.device)
         self.joint_axis = wp.array(self._axes_np, dtype=wp.vec3, device=self.device)
+        self.layout = filled(JointLayout, joint_type=self.joint_type, joint_axis=self.joint_axis,
+                             coord_start=self.coord_start, dof_start=self.dof_start, coord_count=self.coord_count,
+                             dof_count=self.dof_count)
         shape_body = model.shape_body.numpy()
         self._shape_index = np.full((n, bc), -1, dtype=np.int64)
         for s, body in enumerate(shape_body):
@@ -419,7 +426,7 @@ class CharacterWorlds:
                 ``joint_q`` (N, B) quat and ``joint_ang_vel`` (N, B) vec3 [rad/s], parent frame).
         """
         wp.launch(pd_kernels.reference_targets_kernel, dim=(self.world_count, self.body_count),
-                  inputs=[self.joint_type, self.joint_axis, ref_state.joint_q, ref_state.joint_ang_vel],
+                  inputs=[self.layout, ref_state.joint_q, ref_state.joint_ang_vel],
                   outputs=[control.target_joint_q, control.target_joint_angle, control.target_joint_vel],
                   device=self.device)
 
@@ -478,8 +485,7 @@ class CharacterWorlds:
         wp.launch(
             sim_state.set_joint_state_kernel,
             dim=(self.world_count, self.body_count),
-            inputs=[self.joint_type, self.joint_axis, self.coord_start, self.dof_start, self.coord_count,
-                    self.dof_count, self.root_com, world_mask, root_pos, root_lin_vel, local_q, local_ang_vel],
+            inputs=[self.layout, self.root_com, world_mask, root_pos, root_lin_vel, local_q, local_ang_vel],
             outputs=[state.joint_q, state.joint_qd],
             device=self.device,
         )
@@ -496,9 +502,8 @@ class CharacterWorlds:
         wp.launch(
             sim_state.get_body_state_kernel,
             dim=(self.world_count, self.body_count),
-            inputs=[self.joint_type, self.joint_axis, self.coord_start, self.dof_start, self.coord_count,
-                    self.dof_count, self.body_com, self._all_worlds if world_mask is None else world_mask,
-                    state.body_q, state.body_qd, state.joint_q, state.joint_qd],
+            inputs=[self.layout, self.body_com, self._all_worlds if world_mask is None else world_mask, state.body_q,
+                    state.body_qd, state.joint_q, state.joint_qd],
             outputs=character_out.arrays(),
             device=self.device,
         )
@@ -510,19 +515,17 @@ class CharacterWorlds:
         blend = (substep + 1) / self.cfg.substeps if self.control_cfg.interpolate_reference else 1.0
         if self.control_cfg.gravity_compensation:
             wp.launch(pd_kernels.gravity_compensation_kernel, dim=(self.world_count, self.body_count),
-                      inputs=[self.joint_type, self.joint_axis, self._parents, self._subtree, self.body_mass,
+                      inputs=[self.layout, self._parents, self._subtree, self.body_mass,
                               self.body_com, wp.vec3(*self.gravity), state.body_q],
                       outputs=[control.feedforward], device=self.device)
         wp.launch(
             pd_kernels.pd_torque_kernel,
             dim=(self.world_count, self.body_count),
-            inputs=[self.joint_type, self.coord_start, self.dof_start, self.coord_count, self.dof_count,
-                    control.kp, control.kd, control.torque_limit, int(self.control_cfg.damping_in_solver),
+            inputs=[self.layout, control.kp, control.kd, control.torque_limit, int(self.control_cfg.damping_in_solver),
                     self._clamp_total, state.joint_q, state.joint_qd, control.target_joint_q,
-                    control.target_joint_angle,
-                    control.target_joint_vel, control.prev_joint_q, control.prev_joint_angle, control.prev_joint_vel,
-                    control.prev_valid, float(blend), float(self.frame_dt), self._limit_lower, self._limit_upper,
-                    control.feedforward, control.action],
+                    control.target_joint_angle, control.target_joint_vel, control.prev_joint_q,
+                    control.prev_joint_angle, control.prev_joint_vel, control.prev_valid, float(blend),
+                    float(self.frame_dt), self._limit_lower, self._limit_upper, control.feedforward, control.action],
             outputs=[control.engine.joint_f, control.torque],
             device=self.device,
         )
@@ -545,7 +548,7 @@ class CharacterWorlds:
             wp.launch(
                 sim_state.hold_root_kernel,
                 dim=self.world_count,
-                inputs=[self.coord_count, self.dof_count, control.hold_mask, control.hold_coords],
+                inputs=[self.layout, control.hold_mask, control.hold_coords],
                 outputs=[state_out.joint_q, state_out.joint_qd],
                 device=self.device,
             )
