@@ -1,7 +1,7 @@
 """Host rotation maths for the package (loaders, exporters, analysis, world building): quaternions x, y, z, w,
 NumPy, batched over leading axes, float64.
 
-Production code takes its host maths from here. ``math.py`` among the kernels' reference twins is the
+Production code takes its host maths from here. ``math.py`` among the kernels' twins is the
 NumPy twin of the Warp maths and serves the tests only (an oracle must not be part of what it tests). The
 two are written independently on purpose: here products and rotations go through matrices (the 4x4
 left-multiplication matrix, the rotation matrix ``I + 2 (w K + K K)``), the exponential map is primary and

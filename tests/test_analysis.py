@@ -12,7 +12,7 @@ from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS, FOOT_BODIES, body_index, rest_directions
 from shapeverse_warp.errors import AnalysisError
 from shapeverse_warp.io.rollout import Rollout
-from shapeverse_warp.kernels.reference.math import quat_rotate
+from shapeverse_warp.kernels.twins.math import quat_rotate
 
 # Bone length along the body's rest direction [m] and capsule radius [m], adult of ~1.75 m.
 BONE = {

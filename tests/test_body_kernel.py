@@ -10,7 +10,7 @@ from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.shape_space import PARAM_COUNT, SLICES, ShapeSpace
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, SKELETON
 from shapeverse_warp.kernels import body as kb
-from shapeverse_warp.kernels.reference import body as ref
+from shapeverse_warp.kernels.twins import body as ref
 
 
 def _random_model(rng, component_count=3):

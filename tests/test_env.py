@@ -10,7 +10,7 @@ import warp as wp
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.env.factory import make_env, tile_bodies
 from shapeverse_warp.env.imitation_env import REWARD_TERMS, TERMINATION_CAUSES, EnvConfig
-from shapeverse_warp.kernels.reference.math import quat_from_axis_angle
+from shapeverse_warp.kernels.twins.math import quat_from_axis_angle
 
 PRESETS3 = ["base", "small_1", "large_2"]
 _ENVS = {}

@@ -17,8 +17,8 @@ from shapeverse_warp.env.factory import make_env
 from shapeverse_warp.env.imitation_env import EnvConfig
 from shapeverse_warp.errors import ConfigError
 from shapeverse_warp.kernels import observation as kobs
-from shapeverse_warp.kernels.reference import observation as robs
-from shapeverse_warp.kernels.reference.math import quat_from_rotvec, quat_mul
+from shapeverse_warp.kernels.twins import observation as robs
+from shapeverse_warp.kernels.twins.math import quat_from_rotvec, quat_mul
 from shapeverse_warp.rl.runner import OnPolicyRunner, load_policy, resolve_checkpoint
 from shapeverse_warp.validation import RULES, validate_config
 

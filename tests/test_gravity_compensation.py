@@ -12,7 +12,7 @@ from test_sim_state import _fk
 
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, joint_axes, joint_types
 from shapeverse_warp.kernels import pd as kpd
-from shapeverse_warp.kernels.reference import pd as rpd
+from shapeverse_warp.kernels.twins import pd as rpd
 from shapeverse_warp.sim.tracking import scaled_gains
 from shapeverse_warp.sim.world import CharacterWorlds, ControlConfig
 

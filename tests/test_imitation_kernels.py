@@ -19,15 +19,15 @@ from shapeverse_warp.kernels import reset as kreset
 from shapeverse_warp.kernels import reward as krew
 from shapeverse_warp.kernels import termination as kterm
 from shapeverse_warp.kernels import timing as ktime
-from shapeverse_warp.kernels.reference import action as ract
-from shapeverse_warp.kernels.reference import observation as robs
-from shapeverse_warp.kernels.reference import pd as rpd
-from shapeverse_warp.kernels.reference import reset as rreset
-from shapeverse_warp.kernels.reference import reward as rrew
-from shapeverse_warp.kernels.reference import termination as rterm
-from shapeverse_warp.kernels.reference import timing as rtime
-from shapeverse_warp.kernels.reference.math import quat_from_axis_angle, quat_from_rotvec, quat_mul
 from shapeverse_warp.kernels.structs import filled
+from shapeverse_warp.kernels.twins import action as ract
+from shapeverse_warp.kernels.twins import observation as robs
+from shapeverse_warp.kernels.twins import pd as rpd
+from shapeverse_warp.kernels.twins import reset as rreset
+from shapeverse_warp.kernels.twins import reward as rrew
+from shapeverse_warp.kernels.twins import termination as rterm
+from shapeverse_warp.kernels.twins import timing as rtime
+from shapeverse_warp.kernels.twins.math import quat_from_axis_angle, quat_from_rotvec, quat_mul
 
 B = skeleton.BODY_COUNT
 f32 = np.float32
@@ -174,7 +174,7 @@ def test_observation_heading_frame_is_yaw_invariant(device, rng):
     s = _random_state(rng, env_count)
     shape_state = rng.normal(size=(1, 2 * B))  # one row shared by every env
     yaw = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), 1.1)
-    from shapeverse_warp.kernels.reference.math import quat_rotate
+    from shapeverse_warp.kernels.twins.math import quat_rotate
     turned = dict(s)
     for key in ("body_pos", "body_lin_vel", "body_ang_vel", "ref_body_pos"):
         turned[key] = quat_rotate(yaw, s[key])
@@ -230,7 +230,7 @@ def test_reward_kernel_matches_twin(device, rng, mode):
     s, m = _reward_inputs(rng, env_count)
     p = _physiology_inputs(rng, env_count, mode)
     # Reference joint rotations a few degrees from the simulated ones, so r_p is not saturated.
-    from shapeverse_warp.kernels.reference.math import quat_from_rotvec, quat_mul
+    from shapeverse_warp.kernels.twins.math import quat_from_rotvec, quat_mul
     s["ref_local_q"] = quat_mul(quat_from_rotvec(rng.normal(scale=0.05, size=(env_count, B, 3))), s["local_q"])
     terms = _poison((env_count, len(REWARD_TERMS)))
     reward = _poison(env_count)

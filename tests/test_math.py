@@ -6,7 +6,7 @@ import warp as wp
 from scipy.spatial.transform import Rotation, Slerp
 
 from shapeverse_warp.kernels import math as km
-from shapeverse_warp.kernels.reference import math as rm
+from shapeverse_warp.kernels.twins import math as rm
 
 
 @wp.kernel

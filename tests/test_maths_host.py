@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from shapeverse_warp import maths as hm
-from shapeverse_warp.kernels.reference import math as rm
+from shapeverse_warp.kernels.twins import math as rm
 
 TOL = 1e-10
 X, Y, Z = np.eye(3)

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from shapeverse_warp.body import select, skeleton
 from shapeverse_warp.errors import MotionFormatError
-from shapeverse_warp.kernels.reference import math as rm
+from shapeverse_warp.kernels.twins import math as rm
 from shapeverse_warp.motion import MotionClip, detect_format, load_motion
 from shapeverse_warp.motion.amass import write_amass
 from shapeverse_warp.motion.bvh import write_bvh
@@ -322,7 +322,7 @@ def test_close_loop_removes_the_wrap_jump():
     """The embedded walk's last frame differs from its first (28° at the right shoulder); after
     close_loop the two are equal, the first frame is untouched, and the step across the wrap is no
     larger than the largest step inside the clip."""
-    from shapeverse_warp.kernels.reference.math import quat_angle, quat_conj, quat_mul
+    from shapeverse_warp.kernels.twins.math import quat_angle, quat_conj, quat_mul
     from shapeverse_warp.motion.loaders import load_motion
 
     clip = load_motion("walk")

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation as R
 from shapeverse_warp.body import select, skeleton
 from shapeverse_warp.cli import main
 from shapeverse_warp.errors import MotionFormatError
-from shapeverse_warp.kernels.reference import math as rm
+from shapeverse_warp.kernels.twins import math as rm
 from shapeverse_warp.motion import load_motion
 
 FPS = 60
@@ -436,7 +436,7 @@ def _lowest_foot_point(bodies, out):
 
 def _standing_pelvis_height(bodies):
     """Pelvis height of the T-pose standing on the ground (lowest capsule point at z = 0)."""
-    from shapeverse_warp.kernels.reference import retarget as rr
+    from shapeverse_warp.kernels.twins import retarget as rr
 
     rot = np.tile([0.0, 0.0, 0.0, 1.0], (skeleton.BODY_COUNT, 1))
     pos, quat = rr.forward_kinematics(skeleton.BODY_PARENTS, bodies.joint_offset[0], np.zeros(3), rot)

@@ -17,7 +17,7 @@ def test_wheel_contains_kernels_and_data(tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     (wheel,) = tmp_path.glob("shapeverse_warp-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    for name in ("shapeverse_warp/kernels/math.py", "shapeverse_warp/kernels/reference/math.py",
+    for name in ("shapeverse_warp/kernels/math.py", "shapeverse_warp/kernels/twins/math.py",
                  "shapeverse_warp/kernels/reward.py", "shapeverse_warp/body/data/shape_space_v1.npz",
                  "shapeverse_warp/motion/data/walk.npz", "shapeverse_warp/motion/data/run.npz",
                  "shapeverse_warp/motion/data/LICENSE-DeepMimic", "shapeverse_warp/motion/data/walk_mocap.bvh",
@@ -28,7 +28,7 @@ def test_wheel_contains_kernels_and_data(tmp_path):
 
 def test_editable_or_installed_package_resolves_kernels():
     import shapeverse_warp.kernels as k
-    import shapeverse_warp.kernels.reference.math as rm
+    import shapeverse_warp.kernels.twins.math as rm
 
     assert Path(k.__file__).parent.name == "kernels"
     assert hasattr(rm, "quat_mul")

@@ -8,7 +8,7 @@ from layouts import layout_struct, newton_layout
 
 from shapeverse_warp.body.skeleton import BODY_COUNT, JOINT_FREE, JOINT_REVOLUTE, JOINT_SPHERICAL, joint_types
 from shapeverse_warp.kernels import pd as kpd
-from shapeverse_warp.kernels.reference import pd as rpd
+from shapeverse_warp.kernels.twins import pd as rpd
 
 HINGE_AXES = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
 """Joint axes of the two-joint layouts below (the PD kernel reads none: hinge angles are coordinates)."""

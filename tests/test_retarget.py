@@ -9,8 +9,8 @@ import pytest
 import warp as wp
 
 from shapeverse_warp.body import select, skeleton
-from shapeverse_warp.kernels.reference import math as rm
-from shapeverse_warp.kernels.reference import retarget as rr
+from shapeverse_warp.kernels.twins import math as rm
+from shapeverse_warp.kernels.twins import retarget as rr
 from shapeverse_warp.motion import MotionClip, load_motion
 from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState, leg_length
 

@@ -9,7 +9,7 @@ from sim_driver import SimDriver
 from test_sim_state import _fk
 
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, JOINT_REVOLUTE, joint_axes, joint_types
-from shapeverse_warp.kernels.reference.math import quat_from_rotvec, quat_rotate
+from shapeverse_warp.kernels.twins.math import quat_from_rotvec, quat_rotate
 from shapeverse_warp.sim.world import DEFAULT_GAINS, CharacterWorlds, ControlConfig, SimConfig
 
 

@@ -8,8 +8,8 @@ from layouts import layout_struct, newton_layout
 
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, JOINT_REVOLUTE, joint_axes, joint_types
 from shapeverse_warp.kernels import sim_state as ks
-from shapeverse_warp.kernels.reference import sim_state as rs
-from shapeverse_warp.kernels.reference.math import quat_from_axis_angle, quat_mul, quat_rotate
+from shapeverse_warp.kernels.twins import sim_state as rs
+from shapeverse_warp.kernels.twins.math import quat_from_axis_angle, quat_mul, quat_rotate
 
 ATOL = 2e-5
 

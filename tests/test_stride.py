@@ -16,8 +16,8 @@ from scipy.spatial.transform import Rotation
 from shapeverse_warp.body import select, skeleton
 from shapeverse_warp.env.factory import make_env
 from shapeverse_warp.env.imitation_env import EnvConfig
-from shapeverse_warp.kernels.reference import math as rm
-from shapeverse_warp.kernels.reference import retarget as rr
+from shapeverse_warp.kernels.twins import math as rm
+from shapeverse_warp.kernels.twins import retarget as rr
 from shapeverse_warp.motion import MotionClip, load_motion
 from shapeverse_warp.motion.library import MotionLibrary
 from shapeverse_warp.motion.retarget import ReferenceMotion, ReferenceState, launch_evaluate

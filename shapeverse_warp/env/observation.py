@@ -2,7 +2,7 @@
 the body-shape state, and the launches that write the rows of every env or of the masked envs only.
 
 An observation change lands here (blocks, columns) and in ``kernels/observation.py`` with its twin
-``kernels/reference/observation.py``.
+``kernels/twins/observation.py``.
 """
 
 from __future__ import annotations

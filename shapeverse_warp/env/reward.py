@@ -2,7 +2,7 @@
 one launch per step (``kernels/reward.py``; the forms are documented there and in docs/REWARD.md).
 
 A reward change lands here (parameters, θ) and in ``kernels/reward.py`` with its twin
-``kernels/reference/reward.py``; its settings are ``RewardConfig``'s.
+``kernels/twins/reward.py``; its settings are ``RewardConfig``'s.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Clip time model on the host (production): sampling between frames and the cycle map of looping clips.
 
 The retargeting kernel (:mod:`shapeverse_warp.kernels.retarget`) implements the same model on the device,
-and the tests check it against a NumPy twin (``retarget.py`` among the kernels' reference twins). This
+and the tests check it against a NumPy twin (``retarget.py`` among the kernels' twins). This
 module is the package's host version (vectorised over sample times). The cycle map (:func:`cycle_parameters`,
 :func:`cycle_transform`) has this one host implementation, which the twin uses as well, so the kernel test
 checks it; the sampling between frames is written apart from the twin's per-sample loop.

@@ -5,7 +5,7 @@ Quaternions are x, y, z, w. Shapes: N envs, B bodies.
 
 import numpy as np
 
-from shapeverse_warp.kernels.reference.math import (
+from shapeverse_warp.kernels.twins.math import (
     quat_conj,
     quat_mul,
     quat_rotate,

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shapeverse_warp.kernels.reference import math as rm
+from shapeverse_warp.kernels.twins import math as rm
 from shapeverse_warp.motion.sampling import cycle_parameters, cycle_transform
 
 __all__ = ["cycle_parameters", "cycle_transform", "sample_clip"]

@@ -8,7 +8,7 @@ untouched.
 import numpy as np
 
 from shapeverse_warp.kernels.joint_types import JOINT_FREE, JOINT_SPHERICAL
-from shapeverse_warp.kernels.reference.math import quat_from_axis_angle, quat_normalize, quat_rotate, quat_twist_angle
+from shapeverse_warp.kernels.twins.math import quat_from_axis_angle, quat_normalize, quat_rotate, quat_twist_angle
 
 
 def set_joint_state(joint_type, joint_axis, coord_start, dof_start, coord_count, dof_count, root_com, world_mask,

@@ -5,7 +5,7 @@ Quaternions are x, y, z, w. Shapes: N envs, B bodies.
 
 import numpy as np
 
-from shapeverse_warp.kernels.reference.math import quat_rotate
+from shapeverse_warp.kernels.twins.math import quat_rotate
 
 CAUSE_NONE, CAUSE_FALL, CAUSE_CONTACT, CAUSE_TRACKING, CAUSE_TIME_OUT, CAUSE_INVALID = range(6)
 

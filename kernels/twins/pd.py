@@ -3,7 +3,7 @@
 import numpy as np
 
 from shapeverse_warp.kernels.joint_types import JOINT_REVOLUTE, JOINT_SPHERICAL
-from shapeverse_warp.kernels.reference.math import (
+from shapeverse_warp.kernels.twins.math import (
     quat_conj,
     quat_from_rotvec,
     quat_mul,

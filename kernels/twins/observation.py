@@ -6,7 +6,7 @@ env mask is not twinned: the twins compute every env, and the tests compare the 
 
 import numpy as np
 
-from shapeverse_warp.kernels.reference.math import (
+from shapeverse_warp.kernels.twins.math import (
     heading_quat_inv,
     quat_conj,
     quat_mul,
