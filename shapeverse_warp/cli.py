@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = (
     "shapeverse_warp.body.cli",
     "shapeverse_warp.motion.cli",
     "shapeverse_warp.io.cli",
+    "shapeverse_warp.viewer.cli",
 )
 
 

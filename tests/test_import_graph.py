@@ -169,3 +169,14 @@ def test_report_rooms_stay_small_and_text_judges_nothing():
     room = {name: f"shapeverse_warp.analysis.{name}" for name in REPORT_ROOMS}
     assert not graph[room["report_text"]] & {room["comparison"], room["report"]}
     assert not graph[room["body_analysis"]] & {room["comparison"], room["report"], room["report_text"]}
+
+
+def test_the_viewer_sits_on_top_and_io_keeps_readers_and_writers():
+    """The browser viewer is its own room above io/ and analysis/: io/ (readers and writers) imports nothing
+    of it, and nothing in the package does (the command line loads ``viewer.cli`` by name)."""
+    graph = import_graph()
+    viewer = "shapeverse_warp.viewer"
+    users = sorted(module for module, targets in graph.items() if not module.startswith(viewer)
+                   and any(t == viewer or t.startswith(viewer + ".") for t in targets))
+    assert not users, f"{users} import the viewer"
+    assert not [m for m in graph if m.startswith("shapeverse_warp.io.") and "viewer" in m.rpartition(".")[2]]

@@ -154,8 +154,8 @@ def browser(tmp_path):
 
 
 def test_served_viewer_shows_bodies_and_timeline_moves_them(stage, browser):
-    from shapeverse_warp.io.viewer import serve
-    from shapeverse_warp.io.viewer_data import load_stage
+    from shapeverse_warp.viewer.app import serve
+    from shapeverse_warp.viewer.data import load_stage
 
     data = load_stage(stage)
     server, viewer = serve(data, port=18700, verbose=False)
@@ -191,8 +191,8 @@ def test_served_viewer_shows_bodies_and_timeline_moves_them(stage, browser):
 
 
 def test_exported_html_plays_without_a_server(stage, browser, tmp_path):
-    from shapeverse_warp.io.viewer import export_html
-    from shapeverse_warp.io.viewer_data import load_stage
+    from shapeverse_warp.viewer.app import export_html
+    from shapeverse_warp.viewer.data import load_stage
 
     page = export_html(load_stage(stage), tmp_path / "walk.html", fps=None)
     browser.open(page.as_uri())

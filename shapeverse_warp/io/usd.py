@@ -45,6 +45,8 @@ PROGRESS_MIN_SAMPLES = 3000
 """... or at least this many characters × frames: 55 characters of 240 frames took 7-12 s on a 2-core CPU."""
 USD_EXTENSIONS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
 """File extension -> USD format written."""
+STAGE_NAME = "rollout.usdc"
+"""The stage an evaluation writes into its directory (``evaluation.DEFAULT_USD_NAME``)."""
 
 CHARACTER_COLORS: tuple[tuple[float, float, float], ...] = (
     (0.122, 0.467, 0.706),
@@ -557,6 +559,41 @@ def write_usd(
 
 # ----------------------------------------------------------------------------------------------------
 # Readers (tests, tools, the preview).
+
+
+def find_stage(path) -> Path:
+    """The stage of ``path``: a .usd/.usda/.usdc file, or a run directory (a train or evaluate output
+    directory: its stage is ``rollout.usdc``, or the only ``.usd*`` file, in the directory itself or in its
+    ``evaluation/`` folder).
+
+    Raises:
+        ExportError: naming the path when it does not exist, is not a USD file, or holds no stage (or more
+            than one, none of them ``rollout.usdc``).
+    """
+    path = Path(path).expanduser()
+    if path.is_file():
+        if path.suffix.lower() not in USD_EXTENSIONS:
+            raise ExportError(
+                f"{path}: not a USD stage (extension {path.suffix or 'none'!r}; expected .usdc, .usda or .usd, "
+                "or a run directory)"
+            )
+        return path
+    if not path.exists():
+        raise ExportError(f"{path}: no such file or run directory")
+    if not path.is_dir():
+        raise ExportError(f"{path}: not a file or a directory")
+    for folder in (path, path / "evaluation"):
+        if (folder / STAGE_NAME).is_file():
+            return folder / STAGE_NAME
+    found = sorted(p for folder in (path, path / "evaluation") if folder.is_dir() for p in folder.iterdir()
+                   if p.is_file() and p.suffix.lower() in USD_EXTENSIONS and not p.name.startswith("."))
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise ExportError(f"{path}: no USD stage in this run directory (looked for {STAGE_NAME} and *.usd* "
+                          "here and in evaluation/); run evaluate.py with export.usd=true")
+    names = ", ".join(os.fspath(p.relative_to(path)) for p in found)
+    raise ExportError(f"{path}: {len(found)} USD stages ({names}); name the one to view")
 
 
 def _open(path):

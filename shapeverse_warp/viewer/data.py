@@ -2,34 +2,32 @@
 USD stage written by :func:`shapeverse_warp.io.usd.write_usd` (or taken from a :class:`Rollout`).
 
 A *run* is a train or evaluate output directory: its stage is ``rollout.usdc`` (or the only ``.usd*`` file)
-in the directory itself or in its ``evaluation/`` folder. Body frames are recovered from the capsule
-frames with the local frame stored on each capsule (docs/USD.md): ``R_body = R_capsule R_local^-1``,
-``p_body = p_capsule - R_body capsule_center``, and :func:`body_rollout` rebuilds a :class:`Rollout` from
-them so the analysis package (gait cycles, knee flexion) runs on a stage as it runs on a live rollout.
+in the directory itself or in its ``evaluation/`` folder (:func:`shapeverse_warp.io.usd.find_stage`). Body
+frames are recovered from the capsule frames with the local frame stored on each capsule (docs/USD.md):
+``R_body = R_capsule R_local^-1``, ``p_body = p_capsule - R_body capsule_center``, and :func:`body_rollout`
+rebuilds a :class:`Rollout` from them so the analysis package (gait cycles, knee flexion) runs on a stage as
+it runs on a live rollout.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from shapeverse_warp.atomic import ExportError
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS
 from shapeverse_warp.colors import body_colors
-from shapeverse_warp.io.atomic import ExportError
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.io.usd import (
     NAMESPACE,
-    USD_EXTENSIONS,
     capsule_local_frames,
     capsule_world_frames,
+    find_stage,
 )
 from shapeverse_warp.maths import quat_conj, quat_mul, quat_rotate
 
-STAGE_NAME = "rollout.usdc"
-"""The stage an evaluation writes into its directory (``evaluation.DEFAULT_USD_NAME``)."""
 _AXES = ("X", "Y", "Z")
 
 
@@ -117,42 +115,6 @@ def _axis_vector(token: str) -> np.ndarray:
     v = np.zeros(3)
     v[_AXES.index(token)] = 1.0
     return v
-
-
-# ----------------------------------------------------------------------------------------------- finding
-
-
-def find_stage(path) -> Path:
-    """The stage of ``path``: a .usd/.usda/.usdc file, or a run directory (see the module docstring).
-
-    Raises:
-        ExportError: naming the path when it does not exist, is not a USD file, or holds no stage (or more
-            than one, none of them ``rollout.usdc``).
-    """
-    path = Path(path).expanduser()
-    if path.is_file():
-        if path.suffix.lower() not in USD_EXTENSIONS:
-            raise ExportError(
-                f"{path}: not a USD stage (extension {path.suffix or 'none'!r}; expected .usdc, .usda or .usd, "
-                "or a run directory)"
-            )
-        return path
-    if not path.exists():
-        raise ExportError(f"{path}: no such file or run directory")
-    if not path.is_dir():
-        raise ExportError(f"{path}: not a file or a directory")
-    for folder in (path, path / "evaluation"):
-        if (folder / STAGE_NAME).is_file():
-            return folder / STAGE_NAME
-    found = sorted(p for folder in (path, path / "evaluation") if folder.is_dir() for p in folder.iterdir()
-                   if p.is_file() and p.suffix.lower() in USD_EXTENSIONS and not p.name.startswith("."))
-    if len(found) == 1:
-        return found[0]
-    if not found:
-        raise ExportError(f"{path}: no USD stage in this run directory (looked for {STAGE_NAME} and *.usd* "
-                          "here and in evaluation/); run evaluate.py with export.usd=true")
-    names = ", ".join(os.fspath(p.relative_to(path)) for p in found)
-    raise ExportError(f"{path}: {len(found)} USD stages ({names}); name the one to view")
 
 
 # ----------------------------------------------------------------------------------------------- reading

@@ -5,7 +5,7 @@ reference ghosts, the characters side by side with the stage's display offset, z
 label over each character (name, height, mass, BMI, θ). The control panel has the timeline (play / pause,
 frame slider, speed), the ghosts toggle, the body table, the selected body (the camera can follow it) and
 its gait curves next to its reference's (:mod:`shapeverse_warp.analysis.gait` on the body frames rebuilt
-from the stage, :func:`shapeverse_warp.io.viewer_data.body_rollout`).
+from the stage, :func:`shapeverse_warp.viewer.data.body_rollout`).
 
 :func:`export_html` writes one self-contained HTML file (viser's client with the recording embedded): it
 opens in a browser without Python and plays the scene with the client's own timeline (play / pause, scrub,
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.io.atomic import ExportError, atomic_output
-from shapeverse_warp.io.viewer_data import ViewerData
+from shapeverse_warp.atomic import ExportError, atomic_output
+from shapeverse_warp.viewer.data import ViewerData
 
 SPEEDS = ("0.1x", "0.25x", "0.5x", "1x", "2x")
 """Playback speeds of the timeline (multiples of real time)."""
@@ -127,7 +127,7 @@ def gait_curves(data: ViewerData, skip_seconds: float = 0.5) -> list[dict]:
         ``cycles`` (count), ``note`` (why there is no cycle, or None).
     """
     from shapeverse_warp.analysis.gait import CYCLE_SAMPLES, analyze_gait
-    from shapeverse_warp.io.viewer_data import body_rollout
+    from shapeverse_warp.viewer.data import body_rollout
 
     rollout = body_rollout(data)
     reference = body_rollout(data, ghost=True) if data.ghost_pos is not None else None
