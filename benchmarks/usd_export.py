@@ -23,7 +23,8 @@ import numpy as np
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, rest_directions
 from shapeverse_warp.io.rollout import Rollout
-from shapeverse_warp.io.usd import read_stage_summary, write_usd
+from shapeverse_warp.io.usd import write_usd
+from shapeverse_warp.io.usd_read import read_stage_summary
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

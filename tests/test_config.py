@@ -104,8 +104,8 @@ def test_main_job_runs_end_to_end_tiny(tmp_path):
     header = (run_dir / "metrics.csv").read_text().splitlines()[0].split(",")
     for column in ("env/reward/pose", "env/reward/energy", "env/termination/tracking", "perf/samples_per_s"):
         assert column in header
-    from pxr import Usd
+    from shapeverse_warp.io.usd_read import open_stage
 
-    stage = Usd.Stage.Open(str(run_dir / "evaluation/rollout.usdc"))
+    stage = open_stage(run_dir / "evaluation/rollout.usdc")
     characters = stage.GetPrimAtPath("/World/Characters").GetChildren()
     assert len(characters) == 3

@@ -19,7 +19,8 @@ from shapeverse_warp.analysis import gait, plots
 from shapeverse_warp.analysis.plots import plot_gait_cycle, plot_vs_bmi
 from shapeverse_warp.analysis.report import NOT_MEASURABLE, write_report
 from shapeverse_warp.io.preview import write_preview_png
-from shapeverse_warp.io.usd import read_stage_summary, read_usd_capsules, write_usd
+from shapeverse_warp.io.usd import write_usd
+from shapeverse_warp.io.usd_read import read_stage_summary, read_usd_capsules
 
 FPS = 60.0
 

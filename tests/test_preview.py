@@ -8,7 +8,8 @@ from test_usd_export import make_rollout
 from shapeverse_warp.colors import body_color
 from shapeverse_warp.io import ExportError
 from shapeverse_warp.io.preview import stadium_polygon, write_preview_png
-from shapeverse_warp.io.usd import capsule_segments, read_usd_capsules, write_usd
+from shapeverse_warp.io.usd import capsule_segments, write_usd
+from shapeverse_warp.io.usd_read import read_usd_capsules
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS, rest_directions
 from shapeverse_warp.io import ExportError, NullExporter, Rollout, UsdExporter
-from shapeverse_warp.io.usd import read_stage_summary, read_usd_capsules, sanitize_prim_names, write_usd
+from shapeverse_warp.io.usd import sanitize_prim_names, write_usd
+from shapeverse_warp.io.usd_read import open_stage, read_stage_summary, read_usd_capsules
 
 # Bone length [m] from each body's joint along its rest direction, for a 1.75 m adult.
 BONE_LENGTH = {
@@ -163,7 +164,7 @@ def test_stage_layout_and_capsules(tmp_path, rollout, suffix):
     assert header.startswith(b"#usda") == (suffix == ".usda")
     assert header.startswith(b"PXR-USDC") == (suffix != ".usda")
 
-    stage = Usd.Stage.Open(str(path))
+    stage = open_stage(path)
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
     assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
     assert stage.GetTimeCodesPerSecond() == 30.0 and stage.GetFramesPerSecond() == 30.0
@@ -200,7 +201,7 @@ def test_stage_layout_and_capsules(tmp_path, rollout, suffix):
 def test_sampled_transforms_equal_simulation(tmp_path, rollout, suffix):
     spacing = 1.7
     path = write_usd(rollout, tmp_path / f"out{suffix}", character_spacing_m=spacing, progress=False)
-    stage = Usd.Stage.Open(str(path))
+    stage = open_stage(path)
     names = sanitize_prim_names(rollout.bodies.names)
     checked = 0
     for frame in (0, 7, rollout.frame_count - 1):
@@ -230,7 +231,7 @@ def test_metadata_and_reward_samples(tmp_path, rollout):
         metadata={"checkpoint": "run7/model.pt", "seeds": [1, 2]},
         progress=False,
     )
-    stage = Usd.Stage.Open(str(path))
+    stage = open_stage(path)
     layer_data = stage.GetRootLayer().customLayerData["shapeverse"]
     assert layer_data["checkpoint"] == "run7/model.pt" and list(layer_data["seeds"]) == [1, 2]
     assert list(layer_data["character_names"]) == ["size_0", "size_1", "size_0_2"]

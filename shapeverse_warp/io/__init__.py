@@ -21,10 +21,14 @@ __all__ = [
 
 
 def __getattr__(name):
-    if name in ("write_usd", "read_stage_summary", "read_usd_capsules"):
-        from shapeverse_warp.io import usd
+    if name == "write_usd":
+        from shapeverse_warp.io.usd import write_usd
 
-        return getattr(usd, name)
+        return write_usd
+    if name in ("read_stage_summary", "read_usd_capsules"):
+        from shapeverse_warp.io import usd_read
+
+        return getattr(usd_read, name)
     if name == "write_preview_png":
         from shapeverse_warp.io.preview import write_preview_png
 

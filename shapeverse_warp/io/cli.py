@@ -93,7 +93,7 @@ def summary_text(brief: dict) -> str:
 
 def _summary(args) -> int:
     from shapeverse_warp.io.atomic import atomic_output
-    from shapeverse_warp.io.usd import read_stage_summary
+    from shapeverse_warp.io.usd_read import read_stage_summary
     from shapeverse_warp.outputs import check_outputs
 
     check_outputs({"--json": args.json}, inputs={"stage": args.path})
@@ -138,13 +138,13 @@ def _preview_output(args) -> str:
 
 def _preview(args) -> int:
     from shapeverse_warp.io.preview import write_preview_gif, write_preview_png
-    from shapeverse_warp.io.usd import find_stage
+    from shapeverse_warp.io.usd_read import find_stage
     from shapeverse_warp.outputs import check_outputs
 
     out = _preview_output(args)
     stage = find_stage(args.path)
     check_outputs({"OUT" if args.out else "--png": out}, inputs={"stage": stage})
-    from shapeverse_warp.io.usd import read_stage_summary
+    from shapeverse_warp.io.usd_read import read_stage_summary
 
     layout = "overlay" if args.overlay else "side_by_side"
     # What an evaluation's stage shows (the rollouts from clip time 0 and their MPJPE) labels the picture too.

@@ -23,7 +23,8 @@ import numpy as np
 
 from shapeverse_warp.io.atomic import ExportError, atomic_output
 from shapeverse_warp.io.rollout import Rollout
-from shapeverse_warp.io.usd import CapsuleSegments, capsule_segments, read_usd_capsules
+from shapeverse_warp.io.usd import CapsuleSegments, capsule_segments
+from shapeverse_warp.io.usd_read import read_usd_capsules
 
 _ARC_POINTS = 10
 TERMINATED_COLOR = (0.62, 0.62, 0.62)
@@ -94,7 +95,7 @@ def _segments_of(source, frames, names, path) -> CapsuleSegments:
         if isinstance(source, Rollout):
             frame_count = source.frame_count
         else:
-            from shapeverse_warp.io.usd import read_stage_summary
+            from shapeverse_warp.io.usd_read import read_stage_summary
 
             info = read_stage_summary(source)
             frame_count = int(info["end_time_code"] - info["start_time_code"]) + 1
@@ -368,7 +369,7 @@ def write_preview_gif(
     if isinstance(source, Rollout):
         frame_count, rollout_fps = source.frame_count, float(source.fps)
     else:
-        from shapeverse_warp.io.usd import read_stage_summary
+        from shapeverse_warp.io.usd_read import read_stage_summary
 
         info = read_stage_summary(source)
         frame_count = int(info["end_time_code"] - info["start_time_code"]) + 1

@@ -10,7 +10,7 @@ from __future__ import annotations
 def _view(args) -> int:
     import time
 
-    from shapeverse_warp.io.usd import find_stage
+    from shapeverse_warp.io.usd_read import find_stage
     from shapeverse_warp.outputs import check_outputs
     from shapeverse_warp.viewer.app import export_html, serve
     from shapeverse_warp.viewer.data import load_stage

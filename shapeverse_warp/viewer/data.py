@@ -2,7 +2,7 @@
 USD stage written by :func:`shapeverse_warp.io.usd.write_usd` (or taken from a :class:`Rollout`).
 
 A *run* is a train or evaluate output directory: its stage is ``rollout.usdc`` (or the only ``.usd*`` file)
-in the directory itself or in its ``evaluation/`` folder (:func:`shapeverse_warp.io.usd.find_stage`). Body
+in the directory itself or in its ``evaluation/`` folder (:func:`shapeverse_warp.io.usd_read.find_stage`). Body
 frames are recovered from the capsule frames with the local frame stored on each capsule (docs/USD.md):
 ``R_body = R_capsule R_local^-1``, ``p_body = p_capsule - R_body capsule_center``, and :func:`body_rollout`
 rebuilds a :class:`Rollout` from them so the analysis package (gait cycles, knee flexion) runs on a stage as
@@ -11,21 +11,16 @@ it runs on a live rollout.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from shapeverse_warp.atomic import ExportError
-from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS
+from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS
 from shapeverse_warp.colors import body_colors
 from shapeverse_warp.io.rollout import Rollout
-from shapeverse_warp.io.usd import (
-    NAMESPACE,
-    capsule_local_frames,
-    capsule_world_frames,
-    find_stage,
-)
+from shapeverse_warp.io.usd import capsule_local_frames, capsule_world_frames
+from shapeverse_warp.io.usd_read import read_stage_poses
 from shapeverse_warp.maths import quat_conj, quat_mul, quat_rotate
 
 _AXES = ("X", "Y", "Z")
@@ -117,179 +112,19 @@ def _axis_vector(token: str) -> np.ndarray:
     return v
 
 
-# ----------------------------------------------------------------------------------------------- reading
-
-
-def _read_capsules(path, char, frame_count):
-    """Per capsule of one character prim: static attributes and (T, 3) translate / (T, 4) orient samples."""
-    from pxr import UsdGeom
-
-    capsules = []
-    for child in char.GetChildren():
-        if not child.IsA(UsdGeom.Capsule):
-            continue
-        capsule = UsdGeom.Capsule(child)
-        where = f"{path}: {child.GetPath()}"
-        ops = {op.GetOpType(): op for op in capsule.GetOrderedXformOps()}
-        translate = ops.get(UsdGeom.XformOp.TypeTranslate)
-        orient = ops.get(UsdGeom.XformOp.TypeOrient)
-        if translate is None or orient is None:
-            raise ExportError(f"{where}: needs xformOp:translate and xformOp:orient (a stage written by "
-                              "shapeverse_warp's write_usd)")
-        times = translate.GetTimeSamples()
-        if len(times) != frame_count or len(orient.GetTimeSamples()) != frame_count:
-            raise ExportError(f"{where}: {len(times)} translate and {len(orient.GetTimeSamples())} orient "
-                              f"samples, expected {frame_count} (the stage's time range)")
-        pos = np.array([tuple(translate.GetAttr().Get(t)) for t in times], dtype=np.float64)
-        quat = []
-        for t in times:
-            q = orient.GetAttr().Get(t)
-            im = q.GetImaginary()
-            quat.append((im[0], im[1], im[2], q.GetReal()))
-        quat = np.array(quat, dtype=np.float64)
-        attrs = {}
-        for name in ("capsule_center", "capsule_local_orient", "mass_kg", "body_index"):
-            attr = child.GetAttribute(f"{NAMESPACE}:{name}")
-            value = attr.Get() if attr else None
-            if value is None:
-                raise ExportError(f"{where}: attribute {NAMESPACE}:{name} missing (a stage written by "
-                                  "shapeverse_warp's write_usd has it on every capsule)")
-            attrs[name] = value
-        lq = attrs["capsule_local_orient"]
-        capsules.append({
-            "name": child.GetName(),
-            "radius": float(capsule.GetRadiusAttr().Get()),
-            "height": float(capsule.GetHeightAttr().Get()),
-            "axis": str(capsule.GetAxisAttr().Get()),
-            "center": np.array(tuple(attrs["capsule_center"]), dtype=np.float64),
-            "local_quat": np.array((*lq.GetImaginary(), lq.GetReal()), dtype=np.float64),
-            "mass": float(attrs["mass_kg"]),
-            "pos": pos,
-            "quat": quat,
-        })
-    if [c["name"] for c in capsules] != list(BODY_NAMES):
-        raise ExportError(f"{path}: {char.GetPath()} has capsules {[c['name'] for c in capsules]}, expected "
-                          f"the {BODY_COUNT} bodies {list(BODY_NAMES)}")
-    return capsules
-
-
-def _check_finite(path, field_name, value):
-    bad = ~np.isfinite(value)
-    if bad.any():
-        index = [int(i) for i in np.argwhere(bad)[0]]
-        raise ExportError(f"{path}: {field_name}{index} is not finite")
-
-
 def load_stage(path) -> ViewerData:
-    """Read every frame of a stage written by ``write_usd`` (``path``: a stage or a run directory).
+    """Read every frame of a stage written by ``write_usd`` (``path``: a stage or a run directory), through
+    :func:`shapeverse_warp.io.usd_read.read_stage_poses`; quaternions normalized.
 
     Raises:
         ExportError: naming the file and what is missing or wrong (no characters, a capsule without its
             samples or attributes, non-finite values, an unreadable file).
     """
-    from pxr import Usd
-
-    path = find_stage(path)
-    try:
-        stage = Usd.Stage.Open(os.fspath(path))
-    except Exception as exc:  # pxr raises Tf.ErrorException
-        raise ExportError(f"{path}: cannot open as a USD stage: {str(exc).splitlines()[0] if str(exc) else exc}") \
-            from exc
-    if stage is None:
-        raise ExportError(f"{path}: cannot open as a USD stage")
-    fps = float(stage.GetTimeCodesPerSecond())
-    if not np.isfinite(fps) or fps <= 0:
-        raise ExportError(f"{path}: timeCodesPerSecond = {fps} must be a positive number")
-    start, end = float(stage.GetStartTimeCode()), float(stage.GetEndTimeCode())
-    frame_count = int(round(end - start)) + 1
-    if frame_count < 1:
-        raise ExportError(f"{path}: startTimeCode {start:g} after endTimeCode {end:g}")
-    root = stage.GetPrimAtPath("/World/Characters")
-    chars = list(root.GetChildren()) if root else []
-    if not chars:
-        raise ExportError(f"{path}: no characters under /World/Characters (not a stage written by "
-                          "shapeverse_warp's write_usd)")
-    ghost_root = stage.GetPrimAtPath("/World/Ghosts")
-    ghosts = {g.GetName(): g for g in ghost_root.GetChildren()} if ghost_root else {}
-
-    names, prim_names, metadata, offsets, per_char, per_ghost, stops = [], [], [], [], [], [], []
-    done_recorded = False
-    rewards: dict[str, list] = {}
-    for char in chars:
-        def attr(name, prim=char):
-            a = prim.GetAttribute(f"{NAMESPACE}:{name}")
-            return a.Get() if a else None
-
-        prim_names.append(char.GetName())
-        names.append(str(attr("name") or char.GetName()))
-        meta = {}
-        for key in ("height_m", "mass_kg", "bmi", "theta"):
-            value = attr(key)
-            meta[key] = float(value) if value is not None else float("nan")
-        for key in ("gender", "clip"):
-            meta[key] = str(attr(key) or "")
-        metadata.append(meta)
-        offset = attr("display_offset_m")
-        offsets.append(np.array(tuple(offset) if offset is not None else (0.0, 0.0, 0.0), np.float64))
-        per_char.append(_read_capsules(path, char, frame_count))
-        ghost = ghosts.get(char.GetName())
-        per_ghost.append(_read_capsules(path, ghost, frame_count) if ghost is not None else None)
-        done_attr = char.GetAttribute(f"{NAMESPACE}:done")
-        stop = -1
-        if done_attr and done_attr.GetTimeSamples():
-            done_recorded = True
-            for t in done_attr.GetTimeSamples():
-                if bool(done_attr.Get(t)):
-                    stop = int(round(t - start))
-                    break
-        stops.append(stop)
-        for a in char.GetAttributes():
-            if a.GetName().startswith(f"{NAMESPACE}:reward:"):
-                samples = a.GetTimeSamples()
-                values = np.full(frame_count, np.nan)
-                for t in samples:
-                    index = int(round(t - start))
-                    if 0 <= index < frame_count:
-                        values[index] = float(a.Get(t))
-                rewards.setdefault(a.GetName().split(":", 2)[2], []).append(values)
-
-    def stack(entries, key):
-        return np.stack([np.stack([c[key] for c in caps]) for caps in entries])
-
-    capsule_pos = stack(per_char, "pos").transpose(2, 0, 1, 3)
-    capsule_quat = stack(per_char, "quat").transpose(2, 0, 1, 3)
-    _check_finite(path, "capsule translate samples [frame, character, body, xyz]", capsule_pos)
-    _check_finite(path, "capsule orient samples [frame, character, body, xyzw]", capsule_quat)
-    ghost_pos = ghost_quat = None
-    if all(g is not None for g in per_ghost):
-        ghost_pos = stack(per_ghost, "pos").transpose(2, 0, 1, 3)
-        ghost_quat = stack(per_ghost, "quat").transpose(2, 0, 1, 3)
-        _check_finite(path, "ghost translate samples [frame, character, body, xyz]", ghost_pos)
-        _check_finite(path, "ghost orient samples [frame, character, body, xyzw]", ghost_quat)
-    radius = stack(per_char, "radius")
-    if np.any(radius <= 0):
-        raise ExportError(f"{path}: capsule radius must be > 0")
-    return ViewerData(
-        source=os.fspath(path),
-        fps=fps,
-        names=names,
-        prim_names=prim_names,
-        metadata=metadata,
-        display_offset=np.stack(offsets),
-        capsule_radius=radius,
-        capsule_height=stack(per_char, "height"),
-        capsule_axis=[[c["axis"] for c in caps] for caps in per_char],
-        capsule_center=stack(per_char, "center"),
-        capsule_local_quat=stack(per_char, "local_quat"),
-        body_mass=stack(per_char, "mass"),
-        capsule_pos=capsule_pos,
-        capsule_quat=_normalized(capsule_quat),
-        ghost_pos=ghost_pos,
-        ghost_quat=None if ghost_quat is None else _normalized(ghost_quat),
-        termination_frame=np.array(stops, dtype=np.int64),
-        done_recorded=done_recorded,
-        reward_terms={k: np.stack(v, axis=1) for k, v in rewards.items() if len(v) == len(chars)},
-    )
+    fields = read_stage_poses(path)
+    fields["capsule_quat"] = _normalized(fields["capsule_quat"])
+    if fields["ghost_quat"] is not None:
+        fields["ghost_quat"] = _normalized(fields["ghost_quat"])
+    return ViewerData(**fields)
 
 
 def _normalized(quat: np.ndarray) -> np.ndarray:
