@@ -100,7 +100,7 @@ def _surface_gaps(bodies, pairs):
 
 
 def _limb_pairs():
-    from shapeverse_warp.sim.world import self_collision_pairs
+    from shapeverse_warp.body.collision import self_collision_pairs
 
     return self_collision_pairs("limbs")
 
@@ -281,7 +281,7 @@ def test_thigh_tissue_hand_numbers(presets):
 
 
 def test_resolve_thigh_overlap_per_body(heavy_batch):
-    from shapeverse_warp.sim.world import rest_overlap_pairs
+    from shapeverse_warp.body.collision import rest_overlap_pairs
 
     pairs = _limb_pairs()
     gap = 0.012

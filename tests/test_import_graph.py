@@ -180,3 +180,13 @@ def test_the_viewer_sits_on_top_and_io_keeps_readers_and_writers():
                    and any(t == viewer or t.startswith(viewer + ".") for t in targets))
     assert not users, f"{users} import the viewer"
     assert not [m for m in graph if m.startswith("shapeverse_warp.io.") and "viewer" in m.rpartition(".")[2]]
+
+
+def test_body_imports_nothing_from_sim():
+    """body/ sits below sim/: the collision pair sets and the rest-overlap pairs are in body/collision, which
+    sim/world and body/tissue read."""
+    graph = import_graph()
+    sim = "shapeverse_warp.sim"
+    upward = sorted((module, target) for module, targets in graph.items() if module.startswith("shapeverse_warp.body")
+                    for target in targets if target == sim or target.startswith(sim + "."))
+    assert not upward, f"body imports sim: {upward}"

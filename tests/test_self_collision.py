@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from sim_driver import SimDriver
 
+from shapeverse_warp.body.collision import rest_overlap_pairs, self_collision_pairs
 from shapeverse_warp.body.presets import PRESETS
 from shapeverse_warp.body.select import resolve_bodies
 from shapeverse_warp.body.skeleton import BODY_NAMES, BODY_PARENTS
@@ -17,8 +18,6 @@ from shapeverse_warp.sim.world import (
     CharacterWorlds,
     ControlConfig,
     SimConfig,
-    rest_overlap_pairs,
-    self_collision_pairs,
 )
 
 ARM = {f"{side}_{part}" for side in ("left", "right") for part in ("shoulder", "elbow", "wrist")}

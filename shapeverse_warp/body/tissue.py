@@ -6,7 +6,7 @@ The capsule fit copies two things from the mesh that the simulation does not wan
 * The mesh's leg splay. The fitted rest pose has the knees 3-4 cm and the ankles 7-9 cm further out than the hips; the
   reference clip's joint rotations are applied to this skeleton unchanged, so every body walks with the splay
   added to its step width (21-25 cm instead of the ~8-13 cm of adult walking).
-* Rest-pose contacts, handled per batch. ``sim.world.rest_overlap_pairs`` switches a pair's self-collision
+* Rest-pose contacts, handled per batch. ``body.collision.rest_overlap_pairs`` switches a pair's self-collision
   off for the whole batch when it overlaps at rest in any body, so one heavy body turns thigh-thigh contact
   off in every world. Shrinking the two capsules of that one body to a small rest gap instead keeps the
   pair on everywhere.
@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from shapeverse_warp.body.character import BodyBatch
+from shapeverse_warp.body.collision import self_collision_pairs
 from shapeverse_warp.body.skeleton import BODY_NAMES, body_index
 from shapeverse_warp.geometry import segment_distance
 
@@ -258,9 +259,9 @@ def adjust_geometry(bodies: BodyBatch, *, thigh_tissue: float = 0.0, bmi_thresho
         hip_abduction: rest abduction of each leg per BMI unit above the threshold [degrees per kg/m²]; 0 = none
             (step 2).
         resolve_rest_overlap: shrink capsules that touch at rest, per body (step 4).
-        pairs: body-index pairs checked in step 4; default ``sim.world.self_collision_pairs("limbs")``.
+        pairs: body-index pairs checked in step 4; default ``body.collision.self_collision_pairs("limbs")``.
         gap: surface distance step 4 leaves between the capsules of a pair [m]. Above the 1 cm margin of
-            ``sim.world.rest_overlap_pairs``, so that filter no longer switches the resolved pairs off.
+            ``body.collision.rest_overlap_pairs``, so that filter no longer switches the resolved pairs off.
         report: optional dict, filled in place: ``report["bodies"]`` is one dict per body with its
             ``name``, ``straighten`` (per segment: ``lateral_removed_m`` [m], ``angle_deg``),
             ``root_dz_m`` [m], ``bmi`` [kg/m²], ``hip_abduction_deg`` (each leg's rest abduction [°]),
@@ -297,9 +298,6 @@ def adjust_geometry(bodies: BodyBatch, *, thigh_tissue: float = 0.0, bmi_thresho
         _add_thigh_tissue(out, thigh_tissue, bmi, bmi_threshold, entries)
     if resolve_rest_overlap:
         if pairs is None:
-            # Deferred: sim.world imports warp; the body package needs it only for this default pair list.
-            from shapeverse_warp.sim.world import self_collision_pairs
-
             pairs = self_collision_pairs("limbs")
         _resolve_rest_overlap(out, original_radius, pairs, gap, entries)
     if thigh_tissue > 0.0 or resolve_rest_overlap:
