@@ -23,7 +23,7 @@ import tarfile
 import zipfile
 from pathlib import Path
 
-from shapeverse_warp.io.atomic import atomic_output
+from shapeverse_warp.atomic import atomic_output
 from shapeverse_warp.motion.deepmimic import load_deepmimic
 
 CLIPS = {"walk": "humanoid3d_walk.txt", "run": "humanoid3d_run.txt"}

@@ -112,7 +112,7 @@ def _os_error_behind(exc: BaseException) -> OSError | None:
     return None
 
 
-# ``.<stem>.XXXXXXXX.tmp<suffix>``: the temporary name io.atomic.atomic_output writes before renaming.
+# ``.<stem>.XXXXXXXX.tmp<suffix>``: the temporary name atomic.atomic_output writes before renaming.
 _ATOMIC_TEMPORARY = re.compile(r"\.(?P<stem>.+)\.[a-z0-9_]{8}\.tmp(?P<suffix>.*)")
 
 

@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from shapeverse_warp.atomic import atomic_write_text
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.body.select import random_specs
 from shapeverse_warp.body.sets import body_set_specs
 from shapeverse_warp.config import random_space, resolve_device
 from shapeverse_warp.errors import CheckpointError, ConfigError
-from shapeverse_warp.io.atomic import atomic_write_text
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.maths import quat_rotate
 from shapeverse_warp.outputs import RunLock, check_outputs, inside
@@ -52,8 +52,10 @@ CONTACT_HEIGHT = 0.01
 """A foot capsule whose lowest point is below this height [m] counts as touching the ground."""
 
 
-def foot_contacts(bodies, body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
-    """Ground contact per foot body (skeleton.FOOT_BODIES) from capsule geometry, shape (T, N, 4)."""
+def foot_body_contact_flags(bodies, body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
+    """Ground contact per foot body (skeleton.FOOT_BODIES) from capsule geometry, shape (T, N, 4): the flags
+    a rollout records as ``Rollout.foot_contact`` (:func:`shapeverse_warp.analysis.gait.foot_stance` judges the
+    stance of a whole foot)."""
     idx = [skeleton.body_index(name) for name in skeleton.FOOT_BODIES]
     q = body_quat[:, :, idx]
     center = body_pos[:, :, idx] + quat_rotate(q, bodies.capsule_center[None, :, idx])
@@ -113,7 +115,7 @@ def rollout_policy(env, policy, frame_count: int, progress: str | None = None) -
         reference_pos=stack["ref_pos"],
         reference_quat=stack["ref_quat"],
         joint_q=stack["local_q"],
-        foot_contact=foot_contacts(env.bodies, stack["pos"], stack["quat"]),
+        foot_contact=foot_body_contact_flags(env.bodies, stack["pos"], stack["quat"]),
         torque=stack["torque"],
         joint_velocity=stack["ang_vel"],
         reward_terms={name: term_arr[:, :, i] for i, name in enumerate(REWARD_TERMS)},

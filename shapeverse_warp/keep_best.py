@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.io.atomic import atomic_write_text
+from shapeverse_warp.atomic import atomic_write_text
 from shapeverse_warp.settings import RunSettings
 
 log = logging.getLogger("shapeverse_warp")

@@ -148,7 +148,7 @@ def _train(run: RunSettings, run_dir: Path) -> Path | None:
 
         result = run_evaluation(run, checkpoint, run_dir / "evaluation")
         if keep_best is not None and result.get("outputs", {}).get("report"):
-            from shapeverse_warp.io.atomic import atomic_write_text
+            from shapeverse_warp.atomic import atomic_write_text
             from shapeverse_warp.keep_best import report_section
 
             report = Path(result["outputs"]["report"])

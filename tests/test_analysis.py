@@ -415,7 +415,7 @@ def test_material_speed_of_a_spinning_and_sliding_body():
 
 def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
     rollout = _rocking_foot_rollout()
-    contact, source = gait.foot_contacts(rollout)
+    contact, source = gait.foot_stance(rollout)
     assert source == "geometry"
     # Each foot's floor is its own lowest point (the left floats 1.3 cm, the right sinks 0.7 cm).
     # Left heel bottom: 10 cm (0-4), 1.5 cm (5-9), 1.0, 0.5, 0 cm (10-14). Frames 5-9 are within 2 cm but
@@ -433,7 +433,7 @@ def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
     np.testing.assert_array_equal(strikes, [10])
     np.testing.assert_array_equal(offs, [37])
     # Without the speed condition the low swinging heel lands at frame 5 and the skim is a contact.
-    height_only, _ = gait.foot_contacts(rollout, contact_speed=np.inf)
+    height_only, _ = gait.foot_stance(rollout, contact_speed=np.inf)
     expected[5:10] = expected[45:50] = True
     np.testing.assert_array_equal(height_only["left"], expected)
     # Without capsule geometry: the ankle and toe joint heights, each against its own minimum, no speed
@@ -444,7 +444,7 @@ def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
     fallback = _rocking_foot_rollout()
     for side in ("left", "right"):
         fallback.bodies.capsule_radius[:, [body_index(f"{side}_ankle"), body_index(f"{side}_toe")]] = 0.0
-    joints, source = gait.foot_contacts(fallback)
+    joints, source = gait.foot_stance(fallback)
     assert source == "height"
     expected = np.zeros(60, dtype=bool)
     expected[5:36] = expected[45:50] = True
@@ -453,15 +453,15 @@ def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
 
 def test_foot_contacts_rejects_bad_input():
     with pytest.raises(AnalysisError, match="contact_speed must be > 0"):
-        gait.foot_contacts(_rocking_foot_rollout(), contact_speed=0.0)
+        gait.foot_stance(_rocking_foot_rollout(), contact_speed=0.0)
     rollout = _rocking_foot_rollout()
     rollout.bodies.capsule_radius[0, body_index("right_toe")] = np.nan
     with pytest.raises(AnalysisError, match="'capsule_radius' of body right_toe .* not finite"):
-        gait.foot_contacts(rollout)
+        gait.foot_stance(rollout)
     rollout = _rocking_foot_rollout()
     rollout.bodies.capsule_axis[0, body_index("left_ankle")] = (2.0, 0.0, 0.0)
     with pytest.raises(AnalysisError, match="'capsule_axis' of body left_ankle .* unit vector, has length 2"):
-        gait.foot_contacts(rollout)
+        gait.foot_stance(rollout)
 
 
 # -------------------------------------------------------------------------------------------------- knee

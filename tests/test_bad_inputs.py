@@ -1129,7 +1129,7 @@ def test_body_json_through_a_symlink(tmp_path):
 
 
 def test_atomic_output_long_name_and_symlink(tmp_path):
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     name_max = os.pathconf(tmp_path, "PC_NAME_MAX")
     long = tmp_path / ("a" * (name_max - len(".json")) + ".json")  # the longest legal name

@@ -9,8 +9,8 @@ import pytest
 import torch
 from toy_env import ToyPointMassEnv
 
+from shapeverse_warp.atomic import atomic_write
 from shapeverse_warp.errors import CheckpointError, ConfigError
-from shapeverse_warp.io.atomic import atomic_write
 from shapeverse_warp.rl.normalizer import EmpiricalNormalizer
 from shapeverse_warp.rl.ppo import PPOConfig, gaussian_kl
 from shapeverse_warp.rl.runner import MetricsCSV, OnPolicyRunner, load_policy, resolve_checkpoint

@@ -6,7 +6,7 @@ from matplotlib import image
 from test_usd_export import make_rollout
 
 from shapeverse_warp.colors import body_color
-from shapeverse_warp.io import ExportError
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.io.preview import stadium_polygon, write_preview_png
 from shapeverse_warp.io.usd import capsule_segments, write_usd
 from shapeverse_warp.io.usd_read import read_usd_capsules

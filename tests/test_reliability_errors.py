@@ -370,7 +370,7 @@ def test_oserror_behind_a_checkpoint_writers_runtime_error(tmp_path):
         "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
         "resource.setrlimit(resource.RLIMIT_FSIZE, (100000, 100000))\n"
         "from shapeverse_warp.entry import guarded\n"
-        "from shapeverse_warp.io.atomic import atomic_write\n"
+        "from shapeverse_warp.atomic import atomic_write\n"
         f"guarded(atomic_write, {str(target)!r}, lambda f: torch.save({{'w': torch.zeros(100000)}}, f))\n")
     one_error(python(code), "ck.pt", "File too large")
     assert target.read_bytes() == b"the earlier checkpoint"

@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS, rest_directions
-from shapeverse_warp.io import ExportError, NullExporter, Rollout, UsdExporter
+from shapeverse_warp.errors import ExportError
+from shapeverse_warp.io import NullExporter, Rollout, UsdExporter
 from shapeverse_warp.io.usd import sanitize_prim_names, write_usd
 from shapeverse_warp.io.usd_read import open_stage, read_stage_summary, read_usd_capsules
 

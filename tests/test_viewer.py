@@ -12,7 +12,7 @@ from test_usd_export import expected_endpoints, make_rollout
 
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS, body_index
 from shapeverse_warp.cli import main
-from shapeverse_warp.io import ExportError
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.io.usd import write_usd
 from shapeverse_warp.io.usd_read import find_stage
 from shapeverse_warp.viewer.app import body_rows, capsule_mesh, export_frames, gait_curves, label_text

@@ -4,9 +4,9 @@ Pure NumPy on :class:`~shapeverse_warp.io.rollout.Rollout` records. ``write_repo
 matplotlib, so they are loaded on first use.
 """
 
-from shapeverse_warp.analysis._common import AnalysisError
 from shapeverse_warp.analysis.gait import GaitResult, analyze_gait, knee_flexion, whole_body_com
 from shapeverse_warp.analysis.metrics import success_rate, tracking_metrics
+from shapeverse_warp.errors import AnalysisError
 
 __all__ = [
     "AnalysisError",

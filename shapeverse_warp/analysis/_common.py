@@ -1,13 +1,12 @@
 """Small helpers shared by the analysis modules: quaternion maths, validity masks (atomic writes are
-:mod:`shapeverse_warp.io.atomic`'s)."""
+:mod:`shapeverse_warp.atomic`'s)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from shapeverse_warp.errors import AnalysisError
-from shapeverse_warp.io.atomic import atomic_write_bytes, atomic_write_text  # noqa: F401 (re-exported)
-from shapeverse_warp.maths import quat_twist_angle  # noqa: F401 (re-exported)
+from shapeverse_warp.maths import quat_twist_angle
 
 GRAVITY = 9.81
 """Standard gravity [m/s^2] used by the cost of transport."""

@@ -13,11 +13,11 @@ import numpy as np
 
 from shapeverse_warp.analysis import effort as joint_effort_module
 from shapeverse_warp.analysis import reference_walk
-from shapeverse_warp.analysis._common import AnalysisError
 from shapeverse_warp.analysis.gait import GaitResult, analyze_gait, phase_lag_per_cycle, pool_gait, summarize
 from shapeverse_warp.analysis.metrics import tracking_metrics
 from shapeverse_warp.body.skeleton import BODY_NAMES
 from shapeverse_warp.body.strength import leg_length
+from shapeverse_warp.errors import AnalysisError
 from shapeverse_warp.io.rollout import Rollout
 
 
@@ -95,7 +95,7 @@ def reference_from_rollout(rollout: Rollout, index: int = 0) -> Rollout | None:
 
     Without ``reference_quat`` the orientations are the identity (knee flexion is then signed in the world
     +Y axis, exact for sagittal walking along +X). No contact flags: contacts come from the foot capsules'
-    geometry (:func:`~shapeverse_warp.analysis.gait.foot_contacts`), with the feet at their rest pitch when
+    geometry (:func:`~shapeverse_warp.analysis.gait.foot_stance`), with the feet at their rest pitch when
     the orientations are the identity.
     """
     if rollout.reference_pos is None:

@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 
-from shapeverse_warp.analysis._common import AnalysisError
 from shapeverse_warp.analysis.body_analysis import BodyAnalysis
 from shapeverse_warp.analysis.report_text import fmt_pm, gait_note
 from shapeverse_warp.analysis.verdicts import (
@@ -25,6 +24,7 @@ from shapeverse_warp.analysis.verdicts import (
 )
 from shapeverse_warp.analysis.verdicts import margin_amount as _margin_amount
 from shapeverse_warp.analysis.verdicts import margin_text as _margin_text
+from shapeverse_warp.errors import AnalysisError
 
 # key -> (word when high - low has the literature's sign, word for the opposite sign) for other bodies.
 _DIRECTION_WORDS = {

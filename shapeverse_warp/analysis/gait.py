@@ -33,8 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shapeverse_warp.analysis._common import AnalysisError, alive_mask, check_array, hinge_angle
+from shapeverse_warp.analysis._common import alive_mask, check_array, hinge_angle
 from shapeverse_warp.body.skeleton import FOOT_BODIES, body_index
+from shapeverse_warp.errors import AnalysisError
 from shapeverse_warp.io.rollout import termination_frames
 from shapeverse_warp.maths import quat_rotate, quat_rotate_inv
 
@@ -51,7 +52,7 @@ SWING = (50.0, 100.0)
 CONTACT_RULES = ("geometry", "flags")
 CONTACT_RULE = "geometry"
 """The contact rule of every rollout the report analyses, simulated or kinematic: the foot capsules'
-geometry (:func:`foot_contacts`). ``"flags"``: the simulator's per-body flags when the rollout records them
+geometry (:func:`foot_stance`). ``"flags"``: the simulator's per-body flags when the rollout records them
 (capsule bottom below 1 cm, no hysteresis, no speed gate), the rule rollouts were judged by before."""
 
 
@@ -268,7 +269,7 @@ def foot_ground_points(rollout, character: int = 0) -> dict[str, tuple[np.ndarra
     return out
 
 
-def foot_contacts(
+def foot_stance(
     rollout,
     character: int = 0,
     on_height: float = 0.02,
@@ -277,7 +278,7 @@ def foot_contacts(
     contact_speed: float = 1.0,
     rule: str = CONTACT_RULE,
 ) -> tuple[dict[str, np.ndarray], str]:
-    """Contact flags per foot of one character, and where they came from.
+    """Stance per foot of one character (ground contact flags, (T,) bool per foot), and where they came from.
 
     A foot is its ankle and toe bodies (``skeleton.FOOT_BODIES``) and touches the ground when either does.
     With ``rule="geometry"`` (the default, :data:`CONTACT_RULE`) a simulated rollout and a kinematic clip are
@@ -305,7 +306,7 @@ def foot_contacts(
         ({"left": (T,) bool, "right": (T,) bool}, source) with source "contact", "geometry" or "height".
     """
     if rule not in CONTACT_RULES:
-        raise AnalysisError(f"foot_contacts: rule {rule!r} is not one of {', '.join(CONTACT_RULES)}")
+        raise AnalysisError(f"foot_stance: rule {rule!r} is not one of {', '.join(CONTACT_RULES)}")
     if rollout.foot_contact is not None:
         fc = check_array("foot_contact", rollout.foot_contact, (rollout.frame_count, rollout.character_count), 4)
     if rollout.foot_contact is not None and rule == "flags":
@@ -313,7 +314,7 @@ def foot_contacts(
         raw = {"left": fc[:, 0] | fc[:, 1], "right": fc[:, 2] | fc[:, 3]}
         return {side: remove_short_runs(raw[side], min_frames) for side in SIDES}, "contact"
     if not contact_speed > 0:
-        raise AnalysisError(f"foot_contacts: contact_speed must be > 0 m/s, got {contact_speed}")
+        raise AnalysisError(f"foot_stance: contact_speed must be > 0 m/s, got {contact_speed}")
     check_array("body_quat", rollout.body_quat, (rollout.frame_count, rollout.character_count, None), 4)
     points = foot_ground_points(rollout, character)
     alive = alive_mask(rollout.done, rollout.frame_count, rollout.character_count)[:, character]
@@ -561,11 +562,11 @@ def analyze_gait(
         on_height, off_height: foot-height hysteresis thresholds [m] (only without contact flags).
         min_contact_frames: contact runs and gaps shorter than this are treated as noise.
         contact_speed: a foot point moving this fast or faster is not on the ground [m/s] (only without
-            contact flags; :func:`foot_contacts`).
+            contact flags; :func:`foot_stance`).
         min_cycle_seconds, max_cycle_seconds: cycles outside this duration are discarded [s].
         heading_window: window of the travel direction that defines the heading frame [s].
         contact_rule: "geometry" (default: foot capsules, for simulated and kinematic rollouts alike) or
-            "flags" (the simulator's flags when recorded); :func:`foot_contacts`.
+            "flags" (the simulator's flags when recorded); :func:`foot_stance`.
 
     Frames after the first termination (``rollout.done``) are excluded from every cycle.
 
@@ -582,7 +583,7 @@ def analyze_gait(
     valid = alive_mask(rollout.done, t_count, n_count)[:, character]
     valid[: int(round(skip_seconds * fps))] = False
 
-    contact, source = foot_contacts(rollout, character, on_height, off_height, min_contact_frames, contact_speed,
+    contact, source = foot_stance(rollout, character, on_height, off_height, min_contact_frames, contact_speed,
                                     contact_rule)
     events = {side: contact_events(contact[side]) for side in SIDES}
     strikes = {side: events[side][0][valid[events[side][0]]] for side in SIDES}
@@ -795,7 +796,7 @@ __all__ = [
     "capsule_bottom_points",
     "contact_events",
     "contact_from_height",
-    "foot_contacts",
+    "foot_stance",
     "foot_ground_points",
     "heading_directions",
     "knee_flexion",

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from shapeverse_warp.analysis._common import GRAVITY, AnalysisError, alive_mask, check_array
+from shapeverse_warp.analysis._common import GRAVITY, alive_mask, check_array
 from shapeverse_warp.analysis.gait import whole_body_com
 from shapeverse_warp.body.skeleton import END_EFFECTORS, body_index
+from shapeverse_warp.errors import AnalysisError
 from shapeverse_warp.io.rollout import termination_frames
 
 END_EFFECTOR_INDEX = np.array([body_index(name) for name in END_EFFECTORS], dtype=np.int64)

@@ -22,8 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from shapeverse_warp.analysis import norms  # noqa: E402
+from shapeverse_warp.atomic import atomic_write_bytes  # noqa: E402
 from shapeverse_warp.colors import PRESET_COLORS, body_color  # noqa: E402
-from shapeverse_warp.io.atomic import atomic_write_bytes  # noqa: E402
 
 NORMAL_LOADING_RESPONSE = {"pct": norms.LOADING_RESPONSE_PCT,
                            "deg": (norms.NORMS["knee_loading_peak_deg"].low, norms.NORMS["knee_loading_peak_deg"].high)}

@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from shapeverse_warp.analysis import norms
-from shapeverse_warp.analysis._common import AnalysisError
 from shapeverse_warp.analysis.body_analysis import (
     analyze_run,
     comparison_gait,
@@ -50,8 +49,9 @@ from shapeverse_warp.analysis.verdicts import (  # noqa: F401 (the report's verd
     NOT_MEASURABLE,
     SAME_SIGN,
 )
+from shapeverse_warp.atomic import atomic_write_text
 from shapeverse_warp.body.sets import SHOWN_BODIES, spanning_subset, subset_words
-from shapeverse_warp.io.atomic import atomic_write_text
+from shapeverse_warp.errors import AnalysisError
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.progress import heartbeat
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from shapeverse_warp.analysis.verdicts import HOLDS_BY_MARGIN, SAME_SIGN
-from shapeverse_warp.io.atomic import atomic_write_text
+from shapeverse_warp.atomic import atomic_write_text
 
 SWEEP_FILE = "theta_sweep.json"
 SWEEP_FIGURE = "theta_sweep.png"

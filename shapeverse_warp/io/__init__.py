@@ -1,14 +1,13 @@
 """shapeverse_warp.io: USD export of rollouts, preview PNGs, and the exporters envs record into.
 
-Heavy imports (pxr, matplotlib) happen inside the functions, so importing this package is cheap.
+Heavy imports (pxr, matplotlib) happen inside the functions, so importing this package is cheap. Its errors
+are :class:`shapeverse_warp.errors.ExportError`; atomic writing is :mod:`shapeverse_warp.atomic`.
 """
 
-from shapeverse_warp.io.atomic import ExportError
 from shapeverse_warp.io.exporters import Exporter, NullExporter, UsdExporter
 from shapeverse_warp.io.rollout import Rollout
 
 __all__ = [
-    "ExportError",
     "Exporter",
     "NullExporter",
     "Rollout",

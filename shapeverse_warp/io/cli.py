@@ -92,7 +92,7 @@ def summary_text(brief: dict) -> str:
 
 
 def _summary(args) -> int:
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
     from shapeverse_warp.io.usd_read import read_stage_summary
     from shapeverse_warp.outputs import check_outputs
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from shapeverse_warp.body.character import BodyBatch
-from shapeverse_warp.io.atomic import ExportError
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.io.rollout import Rollout
 
 

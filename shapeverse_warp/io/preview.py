@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.io.atomic import ExportError, atomic_output
+from shapeverse_warp.atomic import atomic_output
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.io.usd import CapsuleSegments, capsule_segments
 from shapeverse_warp.io.usd_read import read_usd_capsules

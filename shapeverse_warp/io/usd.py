@@ -29,9 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from shapeverse_warp.atomic import atomic_output, prepare_output
 from shapeverse_warp.body.skeleton import BODY_NAMES
 from shapeverse_warp.colors import body_color, body_colors
-from shapeverse_warp.io.atomic import ExportError, atomic_output, prepare_output
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.maths import quat_mul, quat_rotate, quat_z_to
 

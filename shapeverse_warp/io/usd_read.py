@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.atomic import ExportError
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES
 from shapeverse_warp.colors import body_colors
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.io.usd import NAMESPACE, USD_EXTENSIONS, CapsuleSegments
 
 STAGE_NAME = "rollout.usdc"

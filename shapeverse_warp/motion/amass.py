@@ -222,7 +222,7 @@ def load_amass(path, fps: float | None = None, name: str | None = None, unit=Non
 
 def write_amass(clip: MotionClip, path, width: int = 72, gender: str | None = None) -> None:
     """Write a clip as an AMASS-style .npz (atomic); the inverse of :func:`load_amass` (hands at rest)."""
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     if width not in POSE_WIDTHS:
         raise ValueError(f"width must be one of {sorted(POSE_WIDTHS)}, got {width}")

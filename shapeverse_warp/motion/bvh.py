@@ -818,7 +818,7 @@ def write_bvh(clip: MotionClip, path, joint_offset: np.ndarray, units_per_m: flo
             children are turned from our T-pose directions onto them and the rotations compensated, so the
             file's OFFSET pose differs from the T-pose (e.g. arms down) while the motion is the same.
     """
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     rot = clip.joint_rot
     corr = None

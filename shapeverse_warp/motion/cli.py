@@ -271,7 +271,7 @@ def _retarget(args) -> int:
                           reference_pos=pos, reference_quat=quat)
     # All outputs or none: each is written to a temporary name, and all are renamed only once every one
     # of them is complete.
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     with contextlib.ExitStack() as stack:
         if args.json:
@@ -311,7 +311,7 @@ def check_usd_name(path, flag: str = "--usd") -> None:
 
 
 def _write_json(path, doc) -> None:
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     text = json.dumps(doc, allow_nan=False) + "\n"
     with atomic_output(path) as tmp:

@@ -278,7 +278,7 @@ class MotionClip:
         """Write the clip as a compressed .npz (atomic)."""
         import json
 
-        from shapeverse_warp.io.atomic import atomic_output
+        from shapeverse_warp.atomic import atomic_output
 
         arrays = {
             "format": np.array("shapeverse_motion_v1"),

@@ -241,7 +241,7 @@ def write_deepmimic(clip: MotionClip, path) -> None:
     the chest, collars into the shoulders, hinges keep their twist about DeepMimic's hinge axis; heads,
     toes and wrists are dropped.
     """
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     rot = clip.joint_rot.copy()
     idx = skeleton.body_index

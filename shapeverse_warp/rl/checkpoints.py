@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from shapeverse_warp import signals
+from shapeverse_warp.atomic import atomic_write
 from shapeverse_warp.errors import CheckpointError, TrainingError
-from shapeverse_warp.io.atomic import atomic_write
 from shapeverse_warp.rl.finite_checks import first_nonfinite_state
 from shapeverse_warp.rl.networks import ActorCritic
 from shapeverse_warp.rl.normalizer import EmpiricalNormalizer

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from shapeverse_warp.io.atomic import atomic_write
+from shapeverse_warp.atomic import atomic_write
 
 RECENT_EPISODES = 100
 """Finished episodes over which ``episode/*_mean`` is taken."""

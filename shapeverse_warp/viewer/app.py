@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeverse_warp.atomic import ExportError, atomic_output
+from shapeverse_warp.atomic import atomic_output
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.viewer.data import ViewerData
 
 SPEEDS = ("0.1x", "0.25x", "0.5x", "1x", "2x")

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shapeverse_warp.atomic import ExportError
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS
 from shapeverse_warp.colors import body_colors
+from shapeverse_warp.errors import ExportError
 from shapeverse_warp.io.rollout import Rollout
 from shapeverse_warp.io.usd import capsule_local_frames, capsule_world_frames
 from shapeverse_warp.io.usd_read import read_stage_poses
