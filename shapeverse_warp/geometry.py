@@ -1,6 +1,6 @@
 """Host geometry of capsule characters (NumPy, float64, batched over leading axes): the one segment-distance
 routine, shared by world building (rest overlaps, ``sim/world.py``) and the ground-contact cleanup
-(``motion/contact.py``)."""
+(``motion/contact_geometry.py``)."""
 
 import numpy as np
 

@@ -160,7 +160,7 @@ def _info(args) -> int:
 
 
 def contact_lines(report, body: str) -> list[str]:
-    """Printed summary of a :func:`~shapeverse_warp.motion.contact.change_report` (None: cleanup off)."""
+    """Printed summary of a :func:`~shapeverse_warp.motion.contact_report.change_report` (None: cleanup off)."""
     if report is None:
         return [f"ground contact on {body}: off (the reference is the clip as it is, one constant lift)"]
     changes = report["joint_change_deg"]
@@ -208,7 +208,7 @@ def retarget_data(clip, bodies, device="cpu", fps=None, cycles=1, ground_contact
     ``com`` [frames][3] [m], ``knee_flexion_deg`` {left, right} [frames] (hinge angle, flexion positive),
     ``root_height_m`` [frames] (pelvis joint height), ``root_lift_m`` (the body's ground-contact offset),
     ``leg_scale`` (stride scale), ``height_m``, ``mass_kg``, ``ground_contact`` {``applied``, ``report``: what
-    the cleanup changed (:func:`~shapeverse_warp.motion.contact.change_report`, null when off)}.
+    the cleanup changed (:func:`~shapeverse_warp.motion.contact_report.change_report`, null when off)}.
     ``ground_contact`` (auto, on, off; None: the clip's setting) is passed to ``ReferenceMotion``.
     """
     from shapeverse_warp.motion.retarget import ReferenceMotion

@@ -47,7 +47,7 @@ class MotionClip:
         source_pos: optional world positions of the source's own joints [m], shape (F, B, 3), our axes (those of
             ``root_pos``, before any retargeting): row ``b`` is the file joint that drives body ``b`` by the
             file's own forward kinematics (NaN where none does). The ground-contact change report measures the
-            retargeted bodies against it (``contact.change_report``). Not written by :meth:`to_npz`.
+            retargeted bodies against it (``contact_report.change_report``). Not written by :meth:`to_npz`.
     """
 
     name: str

@@ -199,7 +199,7 @@ class ReferenceMotion:
     def contact_report(self, body: int = 0) -> dict | None:
         """What the ground-contact cleanup changed on body ``body`` (per joint max / mean change from the
         source [deg], pelvis height change, feet heights and sliding on ground frames;
-        :func:`~shapeverse_warp.motion.contact.change_report`), None when the cleanup is off."""
+        :func:`~shapeverse_warp.motion.contact_report.change_report`), None when the cleanup is off."""
         if self.contact is None:
             return None
         if not 0 <= body < self.bodies.count:
