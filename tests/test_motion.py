@@ -12,7 +12,7 @@ from shapeverse_warp.errors import MotionFormatError
 from shapeverse_warp.kernels.reference import math as rm
 from shapeverse_warp.motion import MotionClip, detect_format, load_motion
 from shapeverse_warp.motion.amass import write_amass
-from shapeverse_warp.motion.bvh import write_bvh
+from shapeverse_warp.motion.bvh_write import write_bvh
 from shapeverse_warp.motion.deepmimic import source_rest_directions, write_deepmimic
 
 
