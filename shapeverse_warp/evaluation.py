@@ -54,7 +54,7 @@ CONTACT_HEIGHT = 0.01
 
 def foot_body_contact_flags(bodies, body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
     """Ground contact per foot body (skeleton.FOOT_BODIES) from capsule geometry, shape (T, N, 4): the flags
-    a rollout records as ``Rollout.foot_contact`` (:func:`shapeverse_warp.analysis.gait.foot_stance` judges the
+    a rollout records as ``Rollout.foot_contact`` (:func:`shapeverse_warp.analysis.foot_contact.foot_stance` judges the
     stance of a whole foot)."""
     idx = [skeleton.body_index(name) for name in skeleton.FOOT_BODIES]
     q = body_quat[:, :, idx]

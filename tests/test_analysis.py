@@ -7,7 +7,7 @@ lengths, one capsule along each bone); the walker places its feet on a known foo
 import numpy as np
 import pytest
 
-from shapeverse_warp.analysis import gait, metrics
+from shapeverse_warp.analysis import foot_contact, gait, metrics
 from shapeverse_warp.body.character import BodyBatch
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_NAMES, BODY_PARENTS, FOOT_BODIES, body_index, rest_directions
 from shapeverse_warp.errors import AnalysisError
@@ -196,7 +196,7 @@ def test_contact_events_known_frames():
     contact = np.zeros(180, dtype=bool)
     for start in (10, 70, 130):
         contact[start : start + 30] = True
-    strikes, offs = gait.contact_events(contact)
+    strikes, offs = foot_contact.contact_events(contact)
     np.testing.assert_array_equal(strikes, [10, 70, 130])
     np.testing.assert_array_equal(offs, [40, 100, 160])
 
@@ -206,11 +206,11 @@ def test_hysteresis_ignores_chatter_between_thresholds():
     height = np.zeros(50)
     height[10:30] = np.where(np.arange(20) % 2 == 0, 0.03, 0.01)
     height[30:] = 0.10
-    flags = gait.contact_from_height(height, 0.02, 0.04)
+    flags = foot_contact.contact_from_height(height, 0.02, 0.04)
     assert flags[:30].all() and not flags[30:].any()
     # A contact ends after its last frame at or below on_height, even if off_height is crossed later.
     height[24:30] = 0.03  # frame 23 (1 cm) is the last one at or below on_height
-    flags = gait.contact_from_height(height, 0.02, 0.04)
+    flags = foot_contact.contact_from_height(height, 0.02, 0.04)
     assert flags[:24].all() and not flags[24:].any()
 
 
@@ -219,7 +219,7 @@ def test_short_blips_removed():
     flags[5:20] = True
     flags[12] = False  # one-frame gap inside the stance
     flags[30] = True  # one-frame blip in the swing
-    clean = gait.remove_short_runs(flags, 3)
+    clean = foot_contact.remove_short_runs(flags, 3)
     expected = np.zeros(40, dtype=bool)
     expected[5:20] = True
     np.testing.assert_array_equal(clean, expected)
@@ -380,14 +380,14 @@ def test_capsule_bottom_points_of_a_pitched_foot():
     ankle = np.array([0.4, 0.1, 0.2])
     for angle, (heel, front, toe, tip) in DEPTH.items():
         q = _pitch_quat(angle)
-        foot = gait.capsule_bottom_points(ankle, q, np.array(ANKLE_CAPSULE[0]), np.array([1.0, 0.0, 0.0]),
+        foot = foot_contact.capsule_bottom_points(ankle, q, np.array(ANKLE_CAPSULE[0]), np.array([1.0, 0.0, 0.0]),
                                           ANKLE_CAPSULE[1], ANKLE_CAPSULE[2])
-        toes = gait.capsule_bottom_points(ankle + quat_rotate(q, TOE_JOINT), q, np.array(TOE_CAPSULE[0]),
+        toes = foot_contact.capsule_bottom_points(ankle + quat_rotate(q, TOE_JOINT), q, np.array(TOE_CAPSULE[0]),
                                           np.array([1.0, 0.0, 0.0]), TOE_CAPSULE[1], TOE_CAPSULE[2])
         np.testing.assert_allclose(foot[:, 2], 0.2 - np.array([heel, front]), atol=1e-12)
         np.testing.assert_allclose(toes[:, 2], 0.2 - np.array([toe, tip]), atol=1e-12)
     # Flat: the heel bottom is 2 cm behind and 8 cm below the ankle joint, the front end 12 cm ahead.
-    flat = gait.capsule_bottom_points(ankle, _pitch_quat(0.0), np.array(ANKLE_CAPSULE[0]),
+    flat = foot_contact.capsule_bottom_points(ankle, _pitch_quat(0.0), np.array(ANKLE_CAPSULE[0]),
                                       np.array([1.0, 0.0, 0.0]), ANKLE_CAPSULE[1], ANKLE_CAPSULE[2])
     np.testing.assert_allclose(flat, [[0.38, 0.1, 0.12], [0.52, 0.1, 0.12]], atol=1e-12)
 
@@ -400,22 +400,22 @@ def test_material_speed_of_a_spinning_and_sliding_body():
     quat = np.stack([np.zeros(frames), np.zeros(frames), np.sin(angle / 2), np.cos(angle / 2)], axis=1)
     pos = np.tile([1.0, 2.0, 0.5], (frames, 1))
     point = pos + quat_rotate(quat, np.array([0.1, 0.0, 0.0]))
-    speed = gait.material_speed(point, pos, quat, 60.0)
+    speed = foot_contact.material_speed(point, pos, quat, 60.0)
     np.testing.assert_allclose(speed[1:-1], 6.0 * np.sin(0.1), rtol=1e-9)
     # One-sided at the ends: chord 2·0.1·sin(0.05) over 1/60 s.
     np.testing.assert_allclose(speed[[0, -1]], 12.0 * np.sin(0.05), rtol=1e-9)
     # The body's own origin does not move. Sliding the body at 2 m/s along x adds (2, 0) to the point's
     # velocity, which at frame 3 (angle 0.3 rad) is 6 sin(0.1) (-sin 0.3, cos 0.3).
-    np.testing.assert_allclose(gait.material_speed(pos, pos, quat, 60.0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(foot_contact.material_speed(pos, pos, quat, 60.0), 0.0, atol=1e-12)
     slide = pos + np.outer(np.arange(frames) / 60.0, [2.0, 0.0, 0.0])
-    spin_slide = gait.material_speed(slide + (point - pos), slide, quat, 60.0)
+    spin_slide = foot_contact.material_speed(slide + (point - pos), slide, quat, 60.0)
     spin = 6.0 * np.sin(0.1)
     assert spin_slide[3] == pytest.approx(np.hypot(2.0 - spin * np.sin(0.3), spin * np.cos(0.3)), rel=1e-9)
 
 
 def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
     rollout = _rocking_foot_rollout()
-    contact, source = gait.foot_stance(rollout)
+    contact, source = foot_contact.foot_stance(rollout)
     assert source == "geometry"
     # Each foot's floor is its own lowest point (the left floats 1.3 cm, the right sinks 0.7 cm).
     # Left heel bottom: 10 cm (0-4), 1.5 cm (5-9), 1.0, 0.5, 0 cm (10-14). Frames 5-9 are within 2 cm but
@@ -429,11 +429,11 @@ def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
     expected[10:37] = True
     np.testing.assert_array_equal(contact["left"], expected)
     np.testing.assert_array_equal(contact["right"], np.ones(60, dtype=bool))
-    strikes, offs = gait.contact_events(contact["left"])
+    strikes, offs = foot_contact.contact_events(contact["left"])
     np.testing.assert_array_equal(strikes, [10])
     np.testing.assert_array_equal(offs, [37])
     # Without the speed condition the low swinging heel lands at frame 5 and the skim is a contact.
-    height_only, _ = gait.foot_stance(rollout, contact_speed=np.inf)
+    height_only, _ = foot_contact.foot_stance(rollout, contact_speed=np.inf)
     expected[5:10] = expected[45:50] = True
     np.testing.assert_array_equal(height_only["left"], expected)
     # Without capsule geometry: the ankle and toe joint heights, each against its own minimum, no speed
@@ -444,7 +444,7 @@ def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
     fallback = _rocking_foot_rollout()
     for side in ("left", "right"):
         fallback.bodies.capsule_radius[:, [body_index(f"{side}_ankle"), body_index(f"{side}_toe")]] = 0.0
-    joints, source = gait.foot_stance(fallback)
+    joints, source = foot_contact.foot_stance(fallback)
     assert source == "height"
     expected = np.zeros(60, dtype=bool)
     expected[5:36] = expected[45:50] = True
@@ -453,15 +453,15 @@ def test_contacts_of_a_capsule_foot_rocking_heel_to_toe():
 
 def test_foot_contacts_rejects_bad_input():
     with pytest.raises(AnalysisError, match="contact_speed must be > 0"):
-        gait.foot_stance(_rocking_foot_rollout(), contact_speed=0.0)
+        foot_contact.foot_stance(_rocking_foot_rollout(), contact_speed=0.0)
     rollout = _rocking_foot_rollout()
     rollout.bodies.capsule_radius[0, body_index("right_toe")] = np.nan
     with pytest.raises(AnalysisError, match="'capsule_radius' of body right_toe .* not finite"):
-        gait.foot_stance(rollout)
+        foot_contact.foot_stance(rollout)
     rollout = _rocking_foot_rollout()
     rollout.bodies.capsule_axis[0, body_index("left_ankle")] = (2.0, 0.0, 0.0)
     with pytest.raises(AnalysisError, match="'capsule_axis' of body left_ankle .* unit vector, has length 2"):
-        gait.foot_stance(rollout)
+        foot_contact.foot_stance(rollout)
 
 
 # -------------------------------------------------------------------------------------------------- knee

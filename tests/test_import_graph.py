@@ -190,3 +190,13 @@ def test_body_imports_nothing_from_sim():
     upward = sorted((module, target) for module, targets in graph.items() if module.startswith("shapeverse_warp.body")
                     for target in targets if target == sim or target.startswith(sim + "."))
     assert not upward, f"body imports sim: {upward}"
+
+
+MAX_MODULE_LINES = 800
+
+
+def test_no_package_module_over_800_lines():
+    """A module past 800 lines is split into rooms by job (motion/contact_*, motion/bvh_*, analysis/foot_contact)."""
+    sizes = {module: len(path.read_text(encoding="utf-8").splitlines()) for module, path in _modules().items()}
+    large = {module: n for module, n in sizes.items() if n > MAX_MODULE_LINES}
+    assert not large, large

@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from shapeverse_warp.analysis import norms
-from shapeverse_warp.analysis.gait import contact_from_height
+from shapeverse_warp.analysis.foot_contact import contact_from_height
 from shapeverse_warp.analysis.reference_walk import MOCAP_WALK, clip_gait, clip_rollout
 from shapeverse_warp.body.skeleton import body_index
 from shapeverse_warp.motion.loaders import EMBEDDED, embedded_path, load_motion

@@ -3,7 +3,7 @@ metric changes with BMI at one stature per sex, and the literature directions ju
 19 of the same sex and height.
 
 Per body and start phase, a metric's value is that rollout's mean over its gait cycles (steps for step width;
-:func:`~shapeverse_warp.analysis.gait.analyze_gait` with the one contact rule ``gait.CONTACT_RULE``); a body's
+:func:`~shapeverse_warp.analysis.gait.analyze_gait` with the one contact rule ``foot_contact.CONTACT_RULE``); a body's
 value is the mean of its per-phase values, its sd their sd (ddof = 1). Per sex and metric:
 
 * **slope per 10 BMI**: ordinary least squares of the per-phase values of all the sex's bodies (6 BMI × 9 start

@@ -95,7 +95,7 @@ def reference_from_rollout(rollout: Rollout, index: int = 0) -> Rollout | None:
 
     Without ``reference_quat`` the orientations are the identity (knee flexion is then signed in the world
     +Y axis, exact for sagittal walking along +X). No contact flags: contacts come from the foot capsules'
-    geometry (:func:`~shapeverse_warp.analysis.gait.foot_stance`), with the feet at their rest pitch when
+    geometry (:func:`~shapeverse_warp.analysis.foot_contact.foot_stance`), with the feet at their rest pitch when
     the orientations are the identity.
     """
     if rollout.reference_pos is None:
