@@ -44,8 +44,8 @@ from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.errors import MotionFormatError, as_given
 from shapeverse_warp.motion import _common, orient, rigs
-from shapeverse_warp.motion.bvh_rest import _rest_frame, check_chains, pose_corrections, rest_corrections, rest_stands
-from shapeverse_warp.motion.bvh_text import _parse, normalize_newlines
+from shapeverse_warp.motion.bvh_rest import check_chains, pose_corrections, rest_corrections, rest_frame, rest_stands
+from shapeverse_warp.motion.bvh_text import normalize_newlines, parse_text
 from shapeverse_warp.motion.clip import MotionClip
 
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
@@ -153,7 +153,7 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
     """
     path = Path(path)
     text = normalize_newlines(_common.read_text(path))
-    joints, frame_time, values = _parse(path, text)
+    joints, frame_time, values = parse_text(path, text)
     del text
     frame_count = len(values)
     up_axis = _option_axis(path, up, "up")
@@ -243,7 +243,7 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
         pos[i] = root_pos if p < 0 else pos[p] + rm.quat_rotate(glob[p], joints[i].offset)
     if rest_stands(rest, mapping):
         alignment = "rest pose"
-        frame = _rest_frame(path, joints, rest, mapping)
+        frame = rest_frame(path, joints, rest, mapping)
         corrections = rest_corrections(joints, rest, mapping, frame)
     else:
         alignment = "motion"

@@ -84,7 +84,7 @@ def _unit_vector(path, v, what):
     return v / n
 
 
-def _rest_frame(path, joints, rest, mapping):
+def rest_frame(path, joints, rest, mapping):
     """Rotation (quaternion) of the rig's rest frame: ours-body axes -> file axes (legs down, hips left)."""
     idx = skeleton.body_index
     j = {name: mapping[idx(name)] for name in rigs.REQUIRED_BODIES}

@@ -143,7 +143,7 @@ def _scan_error(path: Path, data: str, first_line: int, channel_count: int):
     return _common.fail(path, "frames", "unreadable frame data")
 
 
-def _parse(path: Path, text: str):
+def parse_text(path: Path, text: str):
     """(joints, frame time [s], values (F, C)) of a BVH text."""
     match = _MOTION.search(text)
     hierarchy = text[: match.start()] if match else text

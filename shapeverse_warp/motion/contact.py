@@ -11,7 +11,8 @@ a target (the pelvis comes down instead, or the correction is cut to what the le
 every body and frame (vectorised over both; docs/MOTION.md gives the numbers):
 
 1. **Pose:** root at ``leg_scale * clip.root_pos`` plus the constant lift; knees and hips corrected for the
-   body's rest bend so the leg's joint lines are the source's (:func:`_unbend_knees`); forward kinematics.
+   body's rest bend so the leg's joint lines are the source's (:func:`.contact_legs.unbend_knees`); forward
+   kinematics.
 2. **Contact per foot** (ankle + toe capsules) against its floor, with hysteresis: *ground* when low, or
    fairly low and still (a crouch's planted feet); *firm* when on the ground, low or still, and not rising
    faster than ``rise_speed`` (not a foot leaving it); *pinned* when on the ground and its toe slow on the
@@ -50,35 +51,35 @@ import numpy as np
 
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.motion.contact_arms import _arms
+from shapeverse_warp.motion.contact_arms import arms_out_of_body
 from shapeverse_warp.motion.contact_geometry import (
-    _Z,
-    _axis_angle,
-    _drop_short,
-    _fade,
-    _max_filter,
-    _middle,
-    _runs,
-    _smooth,
-    _speed,
-    _unroll,
+    Z_AXIS,
+    axis_angle,
     capsule_low,
+    drop_short,
+    fade_out,
     forward_kinematics,
     hysteresis,
+    max_filter,
+    middle_cycle,
+    point_speed,
+    runs_of,
+    smooth_series,
+    unroll,
 )
 from shapeverse_warp.motion.contact_legs import (
-    _fade_loop,
-    _hold_tail,
-    _interpolate_gaps,
-    _leg_ik,
-    _level_toe,
-    _reach,
-    _reachable_fraction,
-    _roll_ankle,
-    _roll_target,
-    _unbend_knees,
+    fade_loop,
+    hold_tail,
+    interpolate_gaps,
+    leg_ik,
+    leg_reach,
+    level_toe,
+    reachable_fraction,
+    roll_ankle,
+    roll_target,
+    unbend_knees,
 )
-from shapeverse_warp.motion.contact_report import _source_positions, change_report, source_stances
+from shapeverse_warp.motion.contact_report import change_report, source_positions, source_stances
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,7 @@ def _cycle_map(root, psi, k):
     p0 = root[:, 0] * np.array([1.0, 1.0, 0.0])
     pl = root[:, -1] * np.array([1.0, 1.0, 0.0])
     step_from, step_to, yaw = (p0, pl, psi) if k > 0 else (pl, p0, -psi)
-    rot = _axis_angle(_Z, yaw)
+    rot = axis_angle(Z_AXIS, yaw)
 
     def apply(x):
         for _ in range(abs(k)):
@@ -178,21 +179,21 @@ def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings
     ``height_on`` of its floor (a foot the actor lifts slowly, toe down, is not held on the ground)."""
     v_on = s.speed_on[0] + s.speed_on[1] * root_speed
     v_off = s.speed_off[0] + s.speed_off[1] * root_speed
-    rel_u = _unroll(rel, loop, period)
+    rel_u = unroll(rel, loop, period)
     still = rel_u < s.height_still
     if source_rel is not None:
-        still &= _unroll(source_rel, loop, period) < s.height_on
+        still &= unroll(source_rel, loop, period) < s.height_on
     ground = hysteresis((rel_u < s.height_on) | (still & (speed3_u < v_on)),
                         (rel_u < s.height_off) | (still & (speed3_u < v_off)))
     pinned = hysteresis(ground & (speed_u < v_on), ground & (speed_u < v_off))
-    ground, pinned = _drop_short(ground, s.min_frames), _drop_short(pinned, s.min_frames)
+    ground, pinned = drop_short(ground, s.min_frames), drop_short(pinned, s.min_frames)
     # Firm: on the ground and either low or still; not a foot leaving it (the hysteresis tail, or a foot
     # rising: a run's pushing foot moves faster than the root-speed-scaled stillness threshold); a foot
     # within snap_full of its floor is not leaving it (a rolling stance foot's height wobbles by mm).
     rise = np.gradient(rel_u, axis=-1) * fps if rel_u.shape[-1] > 1 else np.zeros(rel_u.shape)
     rising = (rise > s.rise_speed) & (rel_u > s.snap_full)
     firm = ground & ((rel_u < s.height_on) | (speed3_u < v_on)) & ~rising
-    return _middle(ground, loop, period), _middle(pinned, loop, period), _middle(firm, loop, period)
+    return middle_cycle(ground, loop, period), middle_cycle(pinned, loop, period), middle_cycle(firm, loop, period)
 
 
 def _unroll_points(x, root, psi, loop, period):
@@ -217,7 +218,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     loop = bool(clip.loop) and frames > 2
     period = frames - 1
     rot = np.repeat(clip.joint_rot[None].astype(np.float64), u, axis=0)
-    _unbend_knees(rot, off)
+    unbend_knees(rot, off)
     root = np.asarray(leg_scale, dtype=np.float64)[:, None, None] * clip.root_pos[None]
     root[..., 2] += np.asarray(lift, dtype=np.float64)[:, None]
     pos, quat = forward_kinematics(off, root, rot)
@@ -238,7 +239,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     # the file's forward kinematics: a foot the actor lifted is not treated as a planted foot drifting up.
     source_rel = None
     if s.follow_source and getattr(clip, "source_pos", None) is not None:
-        source_pos, _ = _source_positions(clip)
+        source_pos, _ = source_positions(clip)
         if np.isfinite(source_pos[:, [idx[side][p] for side in sides for p in ("ankle", "toe")]]).all():
             source_rel = np.stack([source_stances(source_pos, side, fps)[1] for side in sides], -1)  # (F, 2)
             source_rel = np.asarray(leg_scale, dtype=np.float64)[:, None, None] * source_rel[None]
@@ -265,7 +266,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
             toe = _unroll_points(pos[:, :, idx[side]["toe"]], root, psi, loop, period)
             rel = foot_low(side) - floor[:, None, j]
             ground[..., j], pinned[..., j], firm[..., j] = _labels(
-                rel, _speed(toe, fps), _speed(toe, fps, 3), root_speed, loop, period, s, fps,
+                rel, point_speed(toe, fps), point_speed(toe, fps, 3), root_speed, loop, period, s, fps,
                 None if source_rel is None else source_rel[..., j])
         return ground, pinned, firm
 
@@ -273,10 +274,10 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     # (a toe that pointed down at push-off no longer sets the foot's lowest height).
     for _ in range(2):
         ground, pinned, firm = labels()
-        weights = np.stack([_fade_loop(ground[..., j, None].astype(np.float64), ground[..., j], blend, loop,
+        weights = np.stack([fade_loop(ground[..., j, None].astype(np.float64), ground[..., j], blend, loop,
                                        period)[..., 0] for j in range(2)], axis=-1)
         for j, side in enumerate(sides):
-            _level_toe(rot, source_rot, quat, idx[side]["ankle"], idx[side]["toe"], weights[..., j])
+            level_toe(rot, source_rot, quat, idx[side]["ankle"], idx[side]["toe"], weights[..., j])
         pos, quat = forward_kinematics(off, root, rot)
 
     # 3. Root height per frame: the lowest foot that is firmly on the ground (within height_on of its floor,
@@ -284,7 +285,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     # no stance foot) interpolate the correction between their neighbours, so a jump keeps its own height.
     lows = np.stack([foot_low(side) for side in sides], axis=-1)
     masked = np.where(firm, lows, np.inf).min(axis=-1)
-    root[..., 2] += _smooth(_interpolate_gaps(-masked, np.isfinite(masked), loop, period), smooth, span)
+    root[..., 2] += smooth_series(interpolate_gaps(-masked, np.isfinite(masked), loop, period), smooth, span)
     pos, quat = forward_kinematics(off, root, rot)
 
     # 5. Foot targets (world positions of the ankle joints). Vertically, a ground foot's lowest point is
@@ -300,7 +301,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         low = foot_low(side)
         snap = np.where(low <= s.snap_full, -low, -np.maximum(s.snap_end - low, 0.0) * ramp)
         d = np.zeros((u, frames, 3))
-        d[..., 2:] = _fade_loop(np.where(ground[..., j], snap, 0.0)[..., None], ground[..., j], blend, loop, period)
+        d[..., 2:] = fade_loop(np.where(ground[..., j], snap, 0.0)[..., None], ground[..., j], blend, loop, period)
         # A planted foot (pinned and firm: still, not rising) is brought down from up to snap_pinned_full
         # (fading out at snap_pinned_end); the correction of its last planted frame fades out over blend_s
         # as it leaves the ground (the foot rises from where the actor's did, no step).
@@ -308,23 +309,23 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         pull = planted[..., j] if source_rel is None else planted[..., j] & (source_rel[..., j] < s.height_on)
         held, held_mask = np.where(pull, snap_pinned, 0.0), pull
         if s.hold_leaving:
-            held, held_mask = _hold_tail(held, held_mask, ground[..., j], loop, period)
-        d_planted = _fade_loop(held[..., None], held_mask, blend, loop, period)
+            held, held_mask = hold_tail(held, held_mask, ground[..., j], loop, period)
+        d_planted = fade_loop(held[..., None], held_mask, blend, loop, period)
         if s.pull_planted:
             d[..., 2:] = np.minimum(d[..., 2:], d_planted)
         d[..., 2] = np.maximum(d[..., 2], -low)  # never below the ground
         ext = _unroll_points(pos[:, :, toe], root, psi, loop, period)
         # A foot that moves faster than a stance foot (swinging in, or landing) keeps clear of the ground.
-        fast = _middle(_speed(ext, fps) > v_off, loop, period) & ~pinned[..., j]
+        fast = middle_cycle(point_speed(ext, fps) > v_off, loop, period) & ~pinned[..., j]
         d[..., 2] = np.where(fast, np.maximum(d[..., 2], s.swing_clearance - low), d[..., 2])
-        mask = _unroll(pinned[..., j], loop, period)
+        mask = unroll(pinned[..., j], loop, period)
         pin_d = np.zeros(ext.shape[:2] + (2,))
         for i in range(u):
-            for a, b in _runs(mask[i]):
+            for a, b in runs_of(mask[i]):
                 pin_d[i, a:b] = ext[i, a:b, :2].mean(axis=0) - ext[i, a:b, :2]
-        d[..., :2] = _middle(_fade(pin_d, mask, blend), loop, period)
+        d[..., :2] = middle_cycle(fade_out(pin_d, mask, blend), loop, period)
         if psi != 0.0:  # the wrap frame is the next cycle's first: its offset turned by the cycle yaw
-            d[:, -1] = rm.quat_rotate(_axis_angle(_Z, psi), d[:, -1])
+            d[:, -1] = rm.quat_rotate(axis_angle(Z_AXIS, psi), d[:, -1])
         targets.append((pos[:, :, ankle] + d, (np.abs(d).max(axis=-1) > 0.0) | (weights[..., j] > 0.0)))
 
     # Reach: a leg may extend its knee by at most knee_extend_deg beyond the source's angle to reach its
@@ -334,7 +335,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
     lows = np.stack([foot_low(side) for side in sides], axis=-1)
     carrying = np.where(firm, lows, np.inf).argmin(axis=-1)
     carried = firm.any(axis=-1)
-    reach = [_reach(rot, off, idx[side]["knee"], idx[side]["ankle"], np.radians(s.knee_extend_deg))
+    reach = [leg_reach(rot, off, idx[side]["knee"], idx[side]["ankle"], np.radians(s.knee_extend_deg))
              for side in sides]
 
     def excess(j, side):
@@ -351,7 +352,7 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         reachable = dxy < reach[j]  # a target too far ahead or behind is not fixed by lowering the pelvis
         drop = np.maximum(drop, np.where(carried & (carrying == j) & reachable, np.minimum(over, s.max_drop), 0.0))
     if np.any(drop > 0.0):
-        drop = np.maximum(_smooth(_max_filter(drop, smooth, span), smooth, span), drop)
+        drop = np.maximum(smooth_series(max_filter(drop, smooth, span), smooth, span), drop)
         root[..., 2] -= drop
         pos, quat = forward_kinematics(off, root, rot)
     # What is still out of reach (the other foot; a target the pelvis could not bring within reach) gets
@@ -372,26 +373,26 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
             heel_up = body_low(toe) < body_low(ankle) + s.roll_flat
             candidate = ground[..., j] & heel_up & (d[..., 2] < 0.0) & (np.sum((v + d) ** 2, -1) > reach[j] ** 2)
             if candidate.any():
-                new_target, rolls[j] = _roll_target(pos, quat, idx[side]["hip"], ankle, toe, d, reach[j], candidate,
+                new_target, rolls[j] = roll_target(pos, quat, idx[side]["hip"], ankle, toe, d, reach[j], candidate,
                                                     np.radians(s.roll_toe_max_deg))
                 d = np.where(candidate[..., None], new_target - pos[:, :, ankle], d)
-        frac = _reachable_fraction(v, d, reach[j], s.reach_closest)
+        frac = reachable_fraction(v, d, reach[j], s.reach_closest)
         targets[j] = (pos[:, :, idx[side]["ankle"]] + frac[..., None] * d,
                       active | (drop > 0.0) if s.hold_swing_feet else active)
 
     # 6. Leg IK.
     for (target, active), side in zip(targets, sides):
-        _leg_ik(rot, pos, quat, off, idx[side]["hip"], idx[side]["knee"], idx[side]["ankle"], target, active)
+        leg_ik(rot, pos, quat, off, idx[side]["hip"], idx[side]["knee"], idx[side]["ankle"], target, active)
     pos, quat = forward_kinematics(off, root, rot)
     if s.roll_toe:
         for j, side in enumerate(sides):
             if np.any(rolls[j] > 0.0):
-                _roll_ankle(rot, source_rot, idx[side]["ankle"], idx[side]["toe"], rolls[j])
+                roll_ankle(rot, source_rot, idx[side]["ankle"], idx[side]["toe"], rolls[j])
         pos, quat = forward_kinematics(off, root, rot)
 
     # 7. Arms.
-    shoulder_deg = _arms(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period)
-    source_pos, source_kind = _source_positions(clip)
+    shoulder_deg = arms_out_of_body(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period)
+    source_pos, source_kind = source_positions(clip)
     report = [change_report(source_rot[i], source_root[i], rot[i], root[i], off[i], center[i], axis[i], half[i],
                             radius[i], ground[i], fps, source_pos=source_pos, source_kind=source_kind,
                             leg_scale=float(np.asarray(leg_scale)[i])) for i in range(u)]

@@ -9,12 +9,12 @@ import numpy as np
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.motion.contact_geometry import (
-    _X,
-    _axis_angle,
-    _max_filter,
-    _smooth,
+    X_AXIS,
+    axis_angle,
     capsule_segment,
+    max_filter,
     segment_distance,
+    smooth_series,
 )
 
 ARM_BODIES = {side: tuple(skeleton.body_index(f"{side}_{p}") for p in ("shoulder", "elbow", "wrist"))
@@ -48,7 +48,7 @@ def _arm_clear(rot, pos, quat, off, center, axis, half, radius, s, side, forward
     ``arm_clearance``, for the (body, frame) items ``uu``, ``ff`` (n,): (n, K) booleans."""
     shoulder, elbow, wrist = ARM_BODIES[side]
     sign = 1.0 if side == "left" else -1.0
-    turn = _axis_angle(forward[uu, ff][:, None], sign * angles[None, :])  # (n, K, 4)
+    turn = axis_angle(forward[uu, ff][:, None], sign * angles[None, :])  # (n, K, 4)
     q_s = rm.quat_mul(turn, quat[uu, ff, shoulder][:, None])
     q_e = rm.quat_mul(q_s, rot[uu, ff, elbow][:, None])
     q_w = rm.quat_mul(q_e, rot[uu, ff, wrist][:, None])
@@ -98,20 +98,20 @@ def _arm_need(rot, pos, quat, off, center, axis, half, radius, s, side, forward,
     return need.reshape(u, frames)
 
 
-def _arms(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period):
+def arms_out_of_body(rot, pos, quat, off, center, axis, half, radius, s, smooth, loop, period):
     u, frames = rot.shape[:2]
     out = np.zeros((u, frames, 2))
     grid = np.radians(np.arange(0.0, s.arm_max_deg + 0.5, 1.0))
-    forward = rm.quat_rotate(rm.heading_quat(quat[:, :, 0]), _X)  # (U, F, 3)
+    forward = rm.quat_rotate(rm.heading_quat(quat[:, :, 0]), X_AXIS)  # (U, F, 3)
 
     for j, side in enumerate(("left", "right")):
         shoulder, elbow, wrist = ARM_BODIES[side]
         sign = 1.0 if side == "left" else -1.0
         need = _arm_need(rot, pos, quat, off, center, axis, half, radius, s, side, forward, grid)
-        angle = _smooth(_max_filter(need, smooth, period if loop else None), smooth, period if loop else None)
+        angle = smooth_series(max_filter(need, smooth, period if loop else None), smooth, period if loop else None)
         angle = np.maximum(angle, need)
         out[..., j] = np.degrees(angle)
-        turn = _axis_angle(forward, sign * angle)
+        turn = axis_angle(forward, sign * angle)
         collar = skeleton.BODY_PARENTS[shoulder]
         q_new = rm.quat_mul(turn, quat[:, :, shoulder])
         rot[:, :, shoulder] = np.where((angle > 0.0)[..., None],

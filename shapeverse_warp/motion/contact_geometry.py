@@ -10,11 +10,11 @@ import numpy as np
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 
-_Z = np.array([0.0, 0.0, 1.0])
-_X = np.array([1.0, 0.0, 0.0])
+Z_AXIS = np.array([0.0, 0.0, 1.0])
+X_AXIS = np.array([1.0, 0.0, 0.0])
 
 
-def _axis_angle(axis, angle):
+def axis_angle(axis, angle):
     """Quaternions of rotations by ``angle`` [rad] (...) about unit ``axis`` (..., 3), broadcast."""
     angle = np.asarray(angle, dtype=np.float64)[..., None]
     axis = np.asarray(axis, dtype=np.float64)
@@ -72,30 +72,30 @@ def hysteresis(enter, stay):
     return out
 
 
-def _runs(mask):
+def runs_of(mask):
     """(start, stop) of the True runs of a 1-D mask."""
     padded = np.concatenate([[False], mask, [False]])
     edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
     return list(zip(edges[::2], edges[1::2]))
 
 
-def _drop_short(mask, min_frames):
+def drop_short(mask, min_frames):
     out = mask.copy()
     for row in np.ndindex(mask.shape[:-1]):
-        for a, b in _runs(mask[row]):
+        for a, b in runs_of(mask[row]):
             if b - a < min_frames:
                 out[row][a:b] = False
     return out
 
 
-def _fade(values, mask, frames):
+def fade_out(values, mask, frames):
     """``values`` (..., F, C) kept where ``mask`` (..., F), faded linearly to 0 over ``frames`` frames on
     both sides of every run, zero elsewhere (two neighbouring fades are summed, at most full weight)."""
     out = np.zeros_like(values)
     total = np.zeros(values.shape[:-1])
     n = values.shape[-2]
     for row in np.ndindex(mask.shape[:-1]):
-        for a, b in _runs(mask[row]):
+        for a, b in runs_of(mask[row]):
             out[row][a:b] = values[row][a:b]
             total[row][a:b] = 1.0
             for k in range(1, frames + 1):
@@ -108,7 +108,7 @@ def _fade(values, mask, frames):
     return out / scale[..., None]
 
 
-def _smooth(x, frames, loop_period=None):
+def smooth_series(x, frames, loop_period=None):
     """Moving average over ±frames along the last axis (periodic with ``loop_period`` frames)."""
     if frames <= 0:
         return x
@@ -116,7 +116,7 @@ def _smooth(x, frames, loop_period=None):
     return _filter(x, frames, loop_period, lambda w: np.tensordot(w, kernel, axes=([-1], [0])))
 
 
-def _max_filter(x, frames, loop_period=None):
+def max_filter(x, frames, loop_period=None):
     if frames <= 0:
         return x
     return _filter(x, frames, loop_period, lambda w: w.max(axis=-1))
@@ -135,21 +135,21 @@ def _filter(x, frames, loop_period, reduce):
     return out
 
 
-def _unroll(x, loop, period):
+def unroll(x, loop, period):
     """Three cycles (previous, this, next) of a per-frame array (U, F, ...) for a looping clip."""
     if not loop:
         return x
     return np.concatenate([x[:, :period]] * 3, axis=1)
 
 
-def _speed(x, fps, dims=2):
+def point_speed(x, fps, dims=2):
     """Central-difference speed of positions (U, F, 3) -> (U, F): on the ground plane (``dims=2``) or 3-D."""
     if x.shape[1] < 2:
         return np.zeros(x.shape[:2])
     return np.linalg.norm(np.gradient(x[..., :dims], axis=1) * fps, axis=-1)
 
 
-def _middle(x, loop, period):
+def middle_cycle(x, loop, period):
     """The middle cycle of an unrolled per-frame array, the wrap frame appended."""
     if not loop:
         return x

@@ -9,7 +9,7 @@ import numpy as np
 
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.motion.contact_geometry import _X, _Z, _axis_angle, _fade, _middle, _runs, _unroll
+from shapeverse_warp.motion.contact_geometry import X_AXIS, Z_AXIS, axis_angle, fade_out, middle_cycle, runs_of, unroll
 
 
 def _lean(v, axis):
@@ -18,7 +18,7 @@ def _lean(v, axis):
     return np.arctan2(np.sum(np.cross(down, v) * axis, -1), np.sum(down * v, -1))
 
 
-def _unbend_knees(rot, off):
+def unbend_knees(rot, off):
     """Knees and hips in place on ``rot`` (U, F, B, 4): the leg's joint lines become the source's.
 
     The clip's hip and knee rotations are those of the source's straight rest leg (``skeleton.rest_directions``:
@@ -41,15 +41,15 @@ def _unbend_knees(rot, off):
         phi = rm.quat_twist_angle(rot[:, :, knee], axis)  # (U, F)
         new = np.clip(phi + bend[:, None], lo, hi)
         shape = new.shape + (3,)
-        back = _axis_angle(np.broadcast_to(axis, shape), np.broadcast_to(-thigh[:, None], new.shape))
+        back = axis_angle(np.broadcast_to(axis, shape), np.broadcast_to(-thigh[:, None], new.shape))
         rot[:, :, hip] = rm.quat_normalize(rm.quat_mul(rot[:, :, hip], back))
-        q_knee = _axis_angle(np.broadcast_to(axis, shape), new)
-        keep = _axis_angle(np.broadcast_to(axis, shape), phi + thigh[:, None] - new)  # R(φ')⁻¹ R(λ) R(φ)
+        q_knee = axis_angle(np.broadcast_to(axis, shape), new)
+        keep = axis_angle(np.broadcast_to(axis, shape), phi + thigh[:, None] - new)  # R(φ')⁻¹ R(λ) R(φ)
         rot[:, :, ankle] = rm.quat_normalize(rm.quat_mul(keep, rot[:, :, ankle]))
         rot[:, :, knee] = q_knee
 
 
-def _interpolate_gaps(values, has, loop, period):
+def interpolate_gaps(values, has, loop, period):
     """Per row (U, F): ``values`` where ``has``, linear in between (periodic for loops), 0 without any."""
     out = np.zeros(values.shape)
     t = np.arange(values.shape[1], dtype=np.float64)
@@ -67,29 +67,29 @@ def _interpolate_gaps(values, has, loop, period):
     return out
 
 
-def _level_toe(rot, source_rot, quat, ankle, toe, weight):
+def level_toe(rot, source_rot, quat, ankle, toe, weight):
     """Toe hinge (in place on ``rot``): the source's angle dorsiflexed, with ``weight`` (U, F) in [0, 1],
     as far as levels the toe segment, within the toe's limits (or the source's range where wider)."""
     axis = skeleton.joint_axes()[toe]
     lo, hi = np.radians(skeleton.SKELETON[toe].limit_deg)
-    x_axis, z_axis = rm.quat_rotate(quat[:, :, ankle], _X), rm.quat_rotate(quat[:, :, ankle], _Z)
+    x_axis, z_axis = rm.quat_rotate(quat[:, :, ankle], X_AXIS), rm.quat_rotate(quat[:, :, ankle], Z_AXIS)
     theta = rm.quat_twist_angle(source_rot[:, :, toe], axis)
     # +X turned about the toe axis (-Y) by θ is (cos θ, 0, sin θ): level when cos θ x_z + sin θ z_z = 0.
     flat = np.arctan2(-x_axis[..., 2], z_axis[..., 2])
     new = np.clip(theta + weight * np.maximum(0.0, flat - theta), min(theta.min(), lo), max(theta.max(), hi))
-    rot[:, :, toe] = _axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
+    rot[:, :, toe] = axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
 
 
-def _hold_tail(values, mask, hold, loop, period):
+def hold_tail(values, mask, hold, loop, period):
     """``values`` (U, F) and ``mask`` extended past the end of every run of ``mask`` for as long as ``hold``
     stays True: the run's last value is kept there (over three unrolled cycles for loops). In a clip that
     does not loop, a run of ``hold`` at its first frame without any of ``mask`` (a foot leaving a stance that
     began before the clip) takes the last value of the next run of ``mask``: how far that foot is corrected
     as it leaves its next stance."""
-    vals, m, h = (_unroll(x, loop, period) for x in (values, mask, hold))
+    vals, m, h = (unroll(x, loop, period) for x in (values, mask, hold))
     vals, m = vals.copy(), m.copy()
     for i in range(vals.shape[0]):
-        runs = _runs(m[i])
+        runs = runs_of(m[i])
         for _a, b in runs:
             c = b
             while c < m.shape[1] and h[i, c] and not m[i, c]:
@@ -103,19 +103,19 @@ def _hold_tail(values, mask, hold, loop, period):
             if c < runs[0][0]:  # the run of hold ends before the first run of mask
                 vals[i, :c] = vals[i, runs[0][1] - 1]
                 m[i, :c] = True
-    return _middle(vals, loop, period), _middle(m, loop, period)
+    return middle_cycle(vals, loop, period), middle_cycle(m, loop, period)
 
 
-def _fade_loop(values, mask, frames, loop, period):
-    """:func:`_fade` over three unrolled cycles for loops (the wrap is not an edge)."""
+def fade_loop(values, mask, frames, loop, period):
+    """:func:`fade_out` over three unrolled cycles for loops (the wrap is not an edge)."""
     if not loop:
-        return _fade(values, mask, frames)
-    ext = _fade(np.concatenate([values[:, :period]] * 3, 1), np.concatenate([mask[:, :period]] * 3, 1), frames)
+        return fade_out(values, mask, frames)
+    ext = fade_out(np.concatenate([values[:, :period]] * 3, 1), np.concatenate([mask[:, :period]] * 3, 1), frames)
     mid = ext[:, period:2 * period]
     return np.concatenate([mid, mid[:, :1]], axis=1)
 
 
-def _leg_ik(rot, pos, quat, off, hip, knee, ankle, target, active):
+def leg_ik(rot, pos, quat, off, hip, knee, ankle, target, active):
     """Two-bone IK in place on ``rot`` where ``active`` (U, F): hip (ball) and knee (hinge) put the ankle
     joint at ``target`` (U, F, 3); the ankle's world orientation is kept."""
     k_axis = skeleton.joint_axes()[knee]
@@ -137,7 +137,7 @@ def _leg_ik(rot, pos, quat, off, hip, knee, ankle, target, active):
     wrapped = (candidates - phi_src[..., None] + np.pi) % (2 * np.pi) - np.pi
     phi = phi_src + np.take_along_axis(wrapped, np.abs(wrapped).argmin(-1)[..., None], -1)[..., 0]
     phi = np.clip(phi, *np.radians(skeleton.SKELETON[knee].limit_deg))  # never past the joint's limits
-    q_knee = _axis_angle(np.broadcast_to(k_axis, phi.shape + (3,)), phi)
+    q_knee = axis_angle(np.broadcast_to(k_axis, phi.shape + (3,)), phi)
     w_vec = ok + rm.quat_rotate(q_knee, oa)
     arc = _shortest_arc(w_vec, u_vec)
     q_hip_new = rm.quat_mul(q_hip, arc)
@@ -151,7 +151,7 @@ def _leg_ik(rot, pos, quat, off, hip, knee, ankle, target, active):
     rot[:, :, ankle] = np.where(m, rm.quat_normalize(local_ankle), rot[:, :, ankle])
 
 
-def _roll_target(pos, quat, hip, ankle, toe, d, reach, where, max_angle):
+def roll_target(pos, quat, hip, ankle, toe, d, reach, where, max_angle):
     """Ankle targets (U, F, 3) and plantarflexion angles [rad] (U, F) for feet rolling over the toe: the toe joint
     at its own position plus the correction ``d``, the foot turned about the ankle's lateral axis (+Y) by the
     smallest angle on a 1° grid up to ``max_angle`` that brings the ankle within ``reach`` of the hip (the
@@ -161,7 +161,7 @@ def _roll_target(pos, quat, hip, ankle, toe, d, reach, where, max_angle):
     n = rm.quat_rotate(quat[uu, ff, ankle], np.array([0.0, 1.0, 0.0]))  # (n, 3)
     r = pos[uu, ff, toe] - pos[uu, ff, ankle]
     toe_target = pos[uu, ff, toe] + d[uu, ff]
-    turn = _axis_angle(np.broadcast_to(n[:, None], (len(uu), len(grid), 3)), grid)
+    turn = axis_angle(np.broadcast_to(n[:, None], (len(uu), len(grid), 3)), grid)
     ankle_at = toe_target[:, None] - rm.quat_rotate(turn, np.broadcast_to(r[:, None], turn.shape[:-1] + (3,)))
     within = np.linalg.norm(ankle_at - pos[uu, ff, hip][:, None], axis=-1) <= reach[uu, ff][:, None]
     k = np.where(within.any(-1), within.argmax(-1), len(grid) - 1)
@@ -172,18 +172,18 @@ def _roll_target(pos, quat, hip, ankle, toe, d, reach, where, max_angle):
     return target, angle
 
 
-def _roll_ankle(rot, source_rot, ankle, toe, angle):
+def roll_ankle(rot, source_rot, ankle, toe, angle):
     """In place on ``rot``: the ankle turned about its local +Y by ``angle`` [rad] (U, F) (plantarflexion), the
     toe hinge (about -Y) taking the angle back so the toe keeps its world orientation (within the toe's limits,
     or the source's range where wider)."""
-    turn = _axis_angle(np.broadcast_to(np.array([0.0, 1.0, 0.0]), angle.shape + (3,)), angle)
+    turn = axis_angle(np.broadcast_to(np.array([0.0, 1.0, 0.0]), angle.shape + (3,)), angle)
     rot[:, :, ankle] = rm.quat_normalize(rm.quat_mul(rot[:, :, ankle], turn))
     axis = skeleton.joint_axes()[toe]
     lo, hi = np.radians(skeleton.SKELETON[toe].limit_deg)
     theta = rm.quat_twist_angle(rot[:, :, toe], axis)
     src = rm.quat_twist_angle(source_rot[:, :, toe], axis)
     new = np.clip(theta + angle, min(src.min(), lo), max(src.max(), hi))
-    rot[:, :, toe] = _axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
+    rot[:, :, toe] = axis_angle(np.broadcast_to(axis, new.shape + (3,)), new)
 
 
 def _leg_terms(off, knee, ankle):
@@ -196,7 +196,7 @@ def _leg_terms(off, knee, ankle):
     return e, a, b
 
 
-def _reach(rot, off, knee, ankle, extend):
+def leg_reach(rot, off, knee, ankle, extend):
     """Longest hip-ankle distance [m] (U, F) with the knee at most ``extend`` [rad] straighter than in
     ``rot`` (and within its limits)."""
     axis = skeleton.joint_axes()[knee]
@@ -210,7 +210,7 @@ def _reach(rot, off, knee, ankle, extend):
     return np.sqrt(np.maximum(e + 2.0 * (a * np.cos(best) + b * np.sin(best)), 0.0))
 
 
-def _reachable_fraction(v, d, reach, closest_approach=True):
+def reachable_fraction(v, d, reach, closest_approach=True):
     """Largest t in [0, 1] with |v + t d| <= reach (v, d (..., 3), reach (...)); where no t in [0, 1] is
     within reach (v out of reach and d not bringing it back in), the t of closest approach
     (``closest_approach=False``: 0 wherever v is out of reach, the earlier rule)."""
@@ -240,7 +240,7 @@ def _shortest_arc(a, b):
     # anti-parallel: 180° about any axis normal to a (legs never need it; kept finite)
     flip = w[..., 0] < 1e-9
     if np.any(flip):
-        normal = np.cross(a, np.where(np.abs(a[..., :1]) < 0.9, _X, np.array([0.0, 1.0, 0.0])))
+        normal = np.cross(a, np.where(np.abs(a[..., :1]) < 0.9, X_AXIS, np.array([0.0, 1.0, 0.0])))
         q[flip] = np.concatenate([normal[flip] / np.linalg.norm(normal[flip], axis=-1, keepdims=True),
                                   np.zeros((int(flip.sum()), 1))], -1)
     return rm.quat_normalize(q)

@@ -8,10 +8,10 @@ import numpy as np
 
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.motion.contact_geometry import _Z, _runs, _speed, capsule_low, forward_kinematics
+from shapeverse_warp.motion.contact_geometry import Z_AXIS, capsule_low, forward_kinematics, point_speed, runs_of
 
 
-def _source_positions(clip):
+def source_positions(clip):
     """The source's joint positions (F, B, 3) [m] and what they come from: the file's own forward kinematics
     (``clip.source_pos``), else the clip's rotations on its straight rest skeleton."""
     if getattr(clip, "source_pos", None) is not None and clip.source_pos.shape[0] == clip.frame_count:
@@ -43,7 +43,7 @@ def joint_angles(pos) -> dict:
         thigh = p(f"{side}_knee") - p(f"{side}_hip")
         out[f"{side}_knee"] = between(thigh, p(f"{side}_ankle") - p(f"{side}_knee"))
         flat = thigh - np.sum(thigh * lateral, -1, keepdims=True) * lateral
-        down = np.broadcast_to(-_Z, flat.shape)
+        down = np.broadcast_to(-Z_AXIS, flat.shape)
         out[f"{side}_hip"] = np.degrees(np.arctan2(np.sum(np.cross(down, flat) * -lateral, -1),
                                                    np.sum(down * flat, -1)))
         shank = p(f"{side}_ankle") - p(f"{side}_knee")
@@ -61,7 +61,7 @@ def source_stances(source_pos, side, fps):
     joints = np.stack([ankle[:, 2], toe[:, 2]], -1)
     height = (joints - joints.min(axis=0)).min(axis=-1)
     speed = np.r_[0.0, np.linalg.norm(np.diff(toe[:, :2], axis=0), axis=-1) * fps]
-    runs = [(int(a), int(b)) for a, b in _runs((height < 0.02) & (speed < 0.5)) if b - a >= 3]
+    runs = [(int(a), int(b)) for a, b in runs_of((height < 0.02) & (speed < 0.5)) if b - a >= 3]
     return runs, height
 
 
@@ -118,7 +118,7 @@ def change_report(source_rot, source_root, joint_rot, root_pos, joint_offset, ca
     """What the cleanup changed on one body, and where its feet are (JSON-ready).
 
     The source is the clip's pose on this body before the cleanup (``source_rot`` (F, B, 4), root
-    ``source_root`` (F, 3), with the knee and hip rest corrections of :func:`_unbend_knees`, which keep the
+    ``source_root`` (F, 3), with the knee and hip rest corrections of :func:`unbend_knees`, which keep the
     source's joint lines); the result is ``joint_rot`` / ``root_pos``. Keys:
 
     * ``joint_change_deg``: per body with any change, ``{"max": .., "mean": ..}`` of the angle of
@@ -161,7 +161,7 @@ def change_report(source_rot, source_root, joint_rot, root_pos, joint_offset, ca
         low = np.minimum(*lows)
         lows_by_side[side] = low
         toe = pos[:, skeleton.body_index(f"{side}_toe")]
-        speed = _speed(toe[None], fps)[0]
+        speed = point_speed(toe[None], fps)[0]
         on = ground[:, j]
         touching = low <= 0.005
         feet[side] = {
