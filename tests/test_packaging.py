@@ -24,6 +24,9 @@ def test_wheel_contains_kernels_and_data(tmp_path):
                  "shapeverse_warp/motion/data/LICENSE-CMU", "shapeverse_warp/motion/data/PROVENANCE.json"):
         assert name in names, name
     assert not any(n.startswith("kernels/") for n in names), "kernels/ must not install as a top-level package"
+    for name in ("shapeverse_warp/viewer/app.py", "shapeverse_warp/io/usd_read.py",
+                 "shapeverse_warp/body/collision.py"):
+        assert name in names, name
 
 
 def test_editable_or_installed_package_resolves_kernels():
