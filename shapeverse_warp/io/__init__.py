@@ -1,14 +1,13 @@
 """shapeverse_warp.io: USD export of rollouts, preview PNGs, and the exporters envs record into.
 
-Heavy imports (pxr, matplotlib) happen inside the functions, so importing this package is cheap.
+Heavy imports (pxr, matplotlib) happen inside the functions, so importing this package is cheap. Its errors
+are :class:`shapeverse_warp.errors.ExportError`; atomic writing is :mod:`shapeverse_warp.atomic`.
 """
 
-from shapeverse_warp.io.atomic import ExportError
 from shapeverse_warp.io.exporters import Exporter, NullExporter, UsdExporter
 from shapeverse_warp.io.rollout import Rollout
 
 __all__ = [
-    "ExportError",
     "Exporter",
     "NullExporter",
     "Rollout",
@@ -21,10 +20,14 @@ __all__ = [
 
 
 def __getattr__(name):
-    if name in ("write_usd", "read_stage_summary", "read_usd_capsules"):
-        from shapeverse_warp.io import usd
+    if name == "write_usd":
+        from shapeverse_warp.io.usd import write_usd
 
-        return getattr(usd, name)
+        return write_usd
+    if name in ("read_stage_summary", "read_usd_capsules"):
+        from shapeverse_warp.io import usd_read
+
+        return getattr(usd_read, name)
     if name == "write_preview_png":
         from shapeverse_warp.io.preview import write_preview_png
 

@@ -160,7 +160,7 @@ def _info(args) -> int:
 
 
 def contact_lines(report, body: str) -> list[str]:
-    """Printed summary of a :func:`~shapeverse_warp.motion.contact.change_report` (None: cleanup off)."""
+    """Printed summary of a :func:`~shapeverse_warp.motion.contact_report.change_report` (None: cleanup off)."""
     if report is None:
         return [f"ground contact on {body}: off (the reference is the clip as it is, one constant lift)"]
     changes = report["joint_change_deg"]
@@ -208,7 +208,7 @@ def retarget_data(clip, bodies, device="cpu", fps=None, cycles=1, ground_contact
     ``com`` [frames][3] [m], ``knee_flexion_deg`` {left, right} [frames] (hinge angle, flexion positive),
     ``root_height_m`` [frames] (pelvis joint height), ``root_lift_m`` (the body's ground-contact offset),
     ``leg_scale`` (stride scale), ``height_m``, ``mass_kg``, ``ground_contact`` {``applied``, ``report``: what
-    the cleanup changed (:func:`~shapeverse_warp.motion.contact.change_report`, null when off)}.
+    the cleanup changed (:func:`~shapeverse_warp.motion.contact_report.change_report`, null when off)}.
     ``ground_contact`` (auto, on, off; None: the clip's setting) is passed to ``ReferenceMotion``.
     """
     from shapeverse_warp.motion.retarget import ReferenceMotion
@@ -271,7 +271,7 @@ def _retarget(args) -> int:
                           reference_pos=pos, reference_quat=quat)
     # All outputs or none: each is written to a temporary name, and all are renamed only once every one
     # of them is complete.
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     with contextlib.ExitStack() as stack:
         if args.json:
@@ -311,7 +311,7 @@ def check_usd_name(path, flag: str = "--usd") -> None:
 
 
 def _write_json(path, doc) -> None:
-    from shapeverse_warp.io.atomic import atomic_output
+    from shapeverse_warp.atomic import atomic_output
 
     text = json.dumps(doc, allow_nan=False) + "\n"
     with atomic_output(path) as tmp:
