@@ -194,6 +194,18 @@ def motion(name, fps):
         pelvis = np.column_stack([-0.05 - 0.17 * depth, np.zeros(len(t)), 0.88 - 0.43 * depth])
         pelvis_rot = R.from_euler("zyx", np.column_stack([np.zeros(len(t)), 0.05 + 0.75 * depth, np.zeros(len(t))]))
         lean = -25.0 * depth
+    elif name == "ball_squat":
+        # A squat on the ball of the foot: heels up (toes planted, the toe segment flat), knees deeply bent.
+        duration = 3.0
+        t = np.arange(int(round(duration * fps)) + 1) / fps
+        depth = _smoothstep(t / 1.2) * (1 - _smoothstep((t - 1.8) / 1.2))
+        feet = {}
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            toe = np.column_stack([np.full(len(t), 0.14), np.full(len(t), sign * 0.11), np.full(len(t), TOE_SOLE)])
+            feet[side] = (toe, np.full(len(t), sign * 0.12), np.radians(45.0 * depth))
+        pelvis = np.column_stack([0.0 - 0.10 * depth, np.zeros(len(t)), 0.90 - 0.54 * depth])
+        pelvis_rot = R.from_euler("zyx", np.column_stack([np.zeros(len(t)), 0.05 + 0.35 * depth, np.zeros(len(t))]))
+        lean = -10.0 * depth
     elif name == "jump":
         duration = 2.2
         t = np.arange(int(round(duration * fps)) + 1) / fps
