@@ -101,6 +101,10 @@ class ContactSettings:
     """A planted foot's vertical correction is held while the foot, leaving, is still on the ground (rolling
     over the toe at push-off), and fades out over ``blend_s`` after (False: it fades out from the last planted
     frame, and the foot rises faster than the actor's)."""
+    pin_exit_backward: bool = True
+    """A pinned toe stays pinned until it has moved faster than the exit speed *into* a frame (backward
+    difference; False: the central difference, which counts the next frame's step and let the generated walk's
+    toe go a frame before the actor's: 1.26 cm of slide on base against the actor's 0.61 cm)."""
 
     @classmethod
     def as_trained(cls) -> ContactSettings:
@@ -109,7 +113,7 @@ class ContactSettings:
         embedded run keeps them under ``ground_contact: auto`` until that policy is retrained, since it falls
         on the run the current rules make (tests/test_shipped_policy.py)."""
         return cls(rise_speed=float("inf"), pull_planted=False, hold_swing_feet=False, reach_closest=False,
-                   hold_leaving=False, roll_toe=False, follow_source=False)
+                   hold_leaving=False, roll_toe=False, follow_source=False, pin_exit_backward=False)
 
 
 @dataclass
@@ -271,7 +275,8 @@ def _unroll(x, loop, period):
     return np.concatenate([x[:, :period]] * 3, axis=1)
 
 
-def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings, fps=1.0, source_rel=None):
+def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings, fps=1.0, source_rel=None,
+            exit_speed_u=None):
     """(ground, pinned, firm) per frame (U, F) from a foot's lowest point above its floor (U, F) and its toe speeds
     (ground plane, and 3-D) over the unrolled cycles.
 
@@ -279,7 +284,8 @@ def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings
     the pinning speed): a planted foot whose body-side height drifts by a few centimetres from the
     source's (a crouch on legs shaped unlike the actor's) is still on the ground; with ``source_rel`` (U, F), the
     source's own foot height above its floor scaled to the body [m], only where the actor's foot is within
-    ``height_on`` of its floor (a foot the actor lifts slowly, toe down, is not held on the ground)."""
+    ``height_on`` of its floor (a foot the actor lifts slowly, toe down, is not held on the ground). A pinned foot
+    stays pinned while ``exit_speed_u`` (default ``speed_u``) is below the exit speed."""
     v_on = s.speed_on[0] + s.speed_on[1] * root_speed
     v_off = s.speed_off[0] + s.speed_off[1] * root_speed
     rel_u = _unroll(rel, loop, period)
@@ -288,7 +294,8 @@ def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings
         still &= _unroll(source_rel, loop, period) < s.height_on
     ground = hysteresis((rel_u < s.height_on) | (still & (speed3_u < v_on)),
                         (rel_u < s.height_off) | (still & (speed3_u < v_off)))
-    pinned = hysteresis(ground & (speed_u < v_on), ground & (speed_u < v_off))
+    exit_speed_u = speed_u if exit_speed_u is None else exit_speed_u
+    pinned = hysteresis(ground & (speed_u < v_on), ground & (exit_speed_u < v_off))
     ground, pinned = _drop_short(ground, s.min_frames), _drop_short(pinned, s.min_frames)
     # Firm: on the ground and either low or still; not a foot leaving it (the hysteresis tail, or a foot
     # rising: a run's pushing foot moves faster than the root-speed-scaled stillness threshold); a foot
@@ -304,6 +311,14 @@ def _speed(x, fps, dims=2):
     if x.shape[1] < 2:
         return np.zeros(x.shape[:2])
     return np.linalg.norm(np.gradient(x[..., :dims], axis=1) * fps, axis=-1)
+
+
+def _speed_into(x, fps):
+    """Ground-plane speed into each frame (backward difference; the first frame's forward) (U, F, 3) -> (U, F)."""
+    if x.shape[1] < 2:
+        return np.zeros(x.shape[:2])
+    step = np.diff(x[..., :2], axis=1)
+    return np.linalg.norm(np.concatenate([step[:, :1], step], axis=1) * fps, axis=-1)
 
 
 def _unroll_points(x, root, psi, loop, period):
@@ -385,7 +400,8 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
             rel = foot_low(side) - floor[:, None, j]
             ground[..., j], pinned[..., j], firm[..., j] = _labels(
                 rel, _speed(toe, fps), _speed(toe, fps, 3), root_speed, loop, period, s, fps,
-                None if source_rel is None else source_rel[..., j])
+                None if source_rel is None else source_rel[..., j],
+                _speed_into(toe, fps) if s.pin_exit_backward else None)
         return ground, pinned, firm
 
     # 2. + 4. Contact labels, and toes levelled while on the ground; labelled again on the levelled feet
