@@ -101,6 +101,14 @@ class ContactSettings:
     """A planted foot's vertical correction is held while the foot, leaving, is still on the ground (rolling
     over the toe at push-off), and fades out over ``blend_s`` after (False: it fades out from the last planted
     frame, and the foot rises faster than the actor's)."""
+    knee_lift: bool = True
+    """Where a foot's correction raises it (out of the ground, ``swing_clearance``) by more than the knee takes
+    with ``knee_flex_deg`` of extra flexion, the pelvis rises by the rest, as far as a foot on the ground that
+    needs no rise still reaches its target (:mod:`shapeverse_warp.motion.knee_lift`; False: the knee alone)."""
+    knee_flex_deg: float = 3.0
+    heel_rise_speed: float = 0.01
+    """With ``knee_lift``, a ground foot with its heel up whose actor's ankle rises faster than this [m/s] (a
+    pushing foot, not one standing) rolls over its toe rather than bring the pelvis down."""
     pin_exit_backward: bool = True
     """A pinned toe stays pinned until it has moved faster than the exit speed *into* a frame (backward
     difference; False: the central difference, which counts the next frame's step and let the generated walk's
@@ -113,7 +121,8 @@ class ContactSettings:
         embedded run keeps them under ``ground_contact: auto`` until that policy is retrained, since it falls
         on the run the current rules make (tests/test_shipped_policy.py)."""
         return cls(rise_speed=float("inf"), pull_planted=False, hold_swing_feet=False, reach_closest=False,
-                   hold_leaving=False, roll_toe=False, follow_source=False, pin_exit_backward=False)
+                   hold_leaving=False, roll_toe=False, follow_source=False, pin_exit_backward=False,
+                   knee_lift=False)
 
 
 @dataclass
@@ -480,10 +489,28 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         top = target[..., 2] + np.sqrt(np.maximum(reach[j] ** 2 - dxy ** 2, 0.0))
         return np.where(active, hip[..., 2] - top, 0.0), dxy
 
+    # Ground feet flat or on the ball of the foot may roll over the toe (roll_toe) when the pelvis rises; those
+    # whose actor's ankle is rising (pushing off) roll rather than bring the pelvis down.
+    heel_up = rolling = None
+    if s.roll_toe and s.knee_lift:
+        heel_up, rolling = [], []
+        actor = _source_positions(clip)[0]
+        for j, side in enumerate(sides):
+            heel = body_low(idx[side]["ankle"]) - body_low(idx[side]["toe"])
+            rising = _actor_rising(actor[:, idx[side]["ankle"], 2], leg_scale, fps, s.heel_rise_speed)
+            heel_up.append(ground[..., j] & (heel > -s.roll_flat))
+            rolling.append(ground[..., j] & (heel > 0.0) & rising)
+    lift = (_knee_lift(rot, pos, off, idx, sides, targets, ground, reach, s, smooth, span, heel_up)
+            if s.knee_lift else None)
+    if lift is not None:
+        root[..., 2] += lift
+        pos, quat = forward_kinematics(off, root, rot)
     drop = np.zeros((u, frames))
     for j, side in enumerate(sides):
         over, dxy = excess(j, side)
         reachable = dxy < reach[j]  # a target too far ahead or behind is not fixed by lowering the pelvis
+        if rolling is not None:  # a pushing foot rolls over its toe rather than lower the pelvis
+            reachable &= ~rolling[j]
         drop = np.maximum(drop, np.where(carried & (carrying == j) & reachable, np.minimum(over, s.max_drop), 0.0))
     if np.any(drop > 0.0):
         drop = np.maximum(_smooth(_max_filter(drop, smooth, span), smooth, span), drop)
@@ -511,8 +538,9 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
                                                     np.radians(s.roll_toe_max_deg))
                 d = np.where(candidate[..., None], new_target - pos[:, :, ankle], d)
         frac = _reachable_fraction(v, d, reach[j], s.reach_closest)
+        moved = (drop > 0.0) | (lift is not None and lift > 0.0)
         targets[j] = (pos[:, :, idx[side]["ankle"]] + frac[..., None] * d,
-                      active | (drop > 0.0) if s.hold_swing_feet else active)
+                      active | moved if s.hold_swing_feet else active)
 
     # 6. Leg IK.
     for (target, active), side in zip(targets, sides):
@@ -902,6 +930,38 @@ def _reach(rot, off, knee, ankle, extend):
     crossed = (low <= straight) & (straight <= phi)
     best = np.where(crossed, straight, np.where(np.abs(low - straight) < np.abs(phi - straight), low, phi))
     return np.sqrt(np.maximum(e + 2.0 * (a * np.cos(best) + b * np.sin(best)), 0.0))
+
+
+def _actor_rising(z, leg_scale, fps, speed):
+    """(U, F): the actor's joint height ``z`` (F,) [m], scaled to each body, rising faster than ``speed`` [m/s]."""
+    if z.shape[0] < 2 or not np.isfinite(z).all():
+        return np.zeros((np.size(leg_scale), z.shape[0]), dtype=bool)
+    return np.asarray(leg_scale, dtype=np.float64).reshape(-1, 1) * np.gradient(z)[None] * fps > speed
+
+
+def _knee_lift(rot, pos, off, idx, sides, targets, ground, reach, s, smooth, span, heel_up=None):
+    """Pelvis rise per frame (U, F) or None (:mod:`shapeverse_warp.motion.knee_lift`)."""
+    from shapeverse_warp.motion import knee_lift as kl
+    needs, slacks = [], []
+    for j, side in enumerate(sides):
+        target, active = targets[j]
+        knee, hip, ankle = idx[side]["knee"], pos[:, :, idx[side]["hip"]], pos[:, :, idx[side]["ankle"]]
+        e, a, b = _leg_terms(off, knee, idx[side]["ankle"])
+        phi = rm.quat_twist_angle(rot[:, :, knee], skeleton.joint_axes()[knee])
+        length = kl.min_length(e, a, b, phi, np.radians(s.knee_flex_deg))
+        raised = active & (target[..., 2] > ankle[..., 2])
+        needs.append(np.where(raised, kl.rise_needed(hip, target, length), 0.0))
+        spare = kl.slack(hip, target, reach[j])
+        if heel_up is not None:  # a foot on the ball of the foot rolls over its toe (roll_toe) for the rest
+            foot = np.linalg.norm(pos[:, :, idx[side]["toe"]] - ankle, axis=-1)
+            spare = np.where(heel_up[j], spare + foot * np.sin(np.radians(s.roll_toe_max_deg)), spare)
+        slacks.append(spare)
+    needs, slacks = np.stack(needs, -1), np.stack(slacks, -1)
+    lift = kl.pelvis_lift(needs, slacks, ground)
+    if not np.any(lift > 0.0):
+        return None
+    return np.minimum(_smooth(_max_filter(lift, smooth, span), smooth, span),
+                      np.where(ground & (needs <= 0.0), slacks, np.inf).min(-1).clip(0.0))
 
 
 def _reachable_fraction(v, d, reach, closest_approach=True):
