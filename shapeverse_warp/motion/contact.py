@@ -65,12 +65,15 @@ from shapeverse_warp.motion.contact_geometry import (
     point_speed,
     runs_of,
     smooth_series,
+    speed_into,
     unroll,
 )
 from shapeverse_warp.motion.contact_legs import (
+    actor_rising,
     fade_loop,
     hold_tail,
     interpolate_gaps,
+    knee_lift_rise,
     leg_ik,
     leg_reach,
     level_toe,
@@ -126,6 +129,18 @@ class ContactSettings:
     """A planted foot's vertical correction is held while the foot, leaving, is still on the ground (rolling
     over the toe at push-off), and fades out over ``blend_s`` after (False: it fades out from the last planted
     frame, and the foot rises faster than the actor's)."""
+    knee_lift: bool = True
+    """Where a foot's correction raises it (out of the ground, ``swing_clearance``) by more than the knee takes
+    with ``knee_flex_deg`` of extra flexion, the pelvis rises by the rest, as far as a foot on the ground that
+    needs no rise still reaches its target (:mod:`shapeverse_warp.motion.knee_lift`; False: the knee alone)."""
+    knee_flex_deg: float = 3.0
+    heel_rise_speed: float = 0.01
+    """With ``knee_lift``, a ground foot with its heel up whose actor's ankle rises faster than this [m/s] (a
+    pushing foot, not one standing) rolls over its toe rather than bring the pelvis down."""
+    pin_exit_backward: bool = True
+    """A pinned toe stays pinned until it has moved faster than the exit speed *into* a frame (backward
+    difference; False: the central difference, which counts the next frame's step and let the generated walk's
+    toe go a frame before the actor's: 1.26 cm of slide on base against the actor's 0.61 cm)."""
 
     @classmethod
     def as_trained(cls) -> ContactSettings:
@@ -134,7 +149,8 @@ class ContactSettings:
         embedded run keeps them under ``ground_contact: auto`` until that policy is retrained, since it falls
         on the run the current rules make (tests/test_shipped_policy.py)."""
         return cls(rise_speed=float("inf"), pull_planted=False, hold_swing_feet=False, reach_closest=False,
-                   hold_leaving=False, roll_toe=False, follow_source=False)
+                   hold_leaving=False, roll_toe=False, follow_source=False, pin_exit_backward=False,
+                   knee_lift=False)
 
 
 @dataclass
@@ -168,7 +184,8 @@ def _cycle_map(root, psi, k):
     return apply
 
 
-def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings, fps=1.0, source_rel=None):
+def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings, fps=1.0, source_rel=None,
+            exit_speed_u=None):
     """(ground, pinned, firm) per frame (U, F) from a foot's lowest point above its floor (U, F) and its toe speeds
     (ground plane, and 3-D) over the unrolled cycles.
 
@@ -176,7 +193,8 @@ def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings
     the pinning speed): a planted foot whose body-side height drifts by a few centimetres from the
     source's (a crouch on legs shaped unlike the actor's) is still on the ground; with ``source_rel`` (U, F), the
     source's own foot height above its floor scaled to the body [m], only where the actor's foot is within
-    ``height_on`` of its floor (a foot the actor lifts slowly, toe down, is not held on the ground)."""
+    ``height_on`` of its floor (a foot the actor lifts slowly, toe down, is not held on the ground). A pinned foot
+    stays pinned while ``exit_speed_u`` (default ``speed_u``) is below the exit speed."""
     v_on = s.speed_on[0] + s.speed_on[1] * root_speed
     v_off = s.speed_off[0] + s.speed_off[1] * root_speed
     rel_u = unroll(rel, loop, period)
@@ -185,7 +203,8 @@ def _labels(rel, speed_u, speed3_u, root_speed, loop, period, s: ContactSettings
         still &= unroll(source_rel, loop, period) < s.height_on
     ground = hysteresis((rel_u < s.height_on) | (still & (speed3_u < v_on)),
                         (rel_u < s.height_off) | (still & (speed3_u < v_off)))
-    pinned = hysteresis(ground & (speed_u < v_on), ground & (speed_u < v_off))
+    exit_speed_u = speed_u if exit_speed_u is None else exit_speed_u
+    pinned = hysteresis(ground & (speed_u < v_on), ground & (exit_speed_u < v_off))
     ground, pinned = drop_short(ground, s.min_frames), drop_short(pinned, s.min_frames)
     # Firm: on the ground and either low or still; not a foot leaving it (the hysteresis tail, or a foot
     # rising: a run's pushing foot moves faster than the root-speed-scaled stillness threshold); a foot
@@ -267,7 +286,8 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
             rel = foot_low(side) - floor[:, None, j]
             ground[..., j], pinned[..., j], firm[..., j] = _labels(
                 rel, point_speed(toe, fps), point_speed(toe, fps, 3), root_speed, loop, period, s, fps,
-                None if source_rel is None else source_rel[..., j])
+                None if source_rel is None else source_rel[..., j],
+                speed_into(toe, fps) if s.pin_exit_backward else None)
         return ground, pinned, firm
 
     # 2. + 4. Contact labels, and toes levelled while on the ground; labelled again on the levelled feet
@@ -346,10 +366,28 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
         top = target[..., 2] + np.sqrt(np.maximum(reach[j] ** 2 - dxy ** 2, 0.0))
         return np.where(active, hip[..., 2] - top, 0.0), dxy
 
+    # Ground feet flat or on the ball of the foot may roll over the toe (roll_toe) when the pelvis rises; those
+    # whose actor's ankle is rising (pushing off) roll rather than bring the pelvis down.
+    heel_up = rolling = None
+    if s.roll_toe and s.knee_lift:
+        heel_up, rolling = [], []
+        actor = source_positions(clip)[0]
+        for j, side in enumerate(sides):
+            heel = body_low(idx[side]["ankle"]) - body_low(idx[side]["toe"])
+            rising = actor_rising(actor[:, idx[side]["ankle"], 2], leg_scale, fps, s.heel_rise_speed)
+            heel_up.append(ground[..., j] & (heel > -s.roll_flat))
+            rolling.append(ground[..., j] & (heel > 0.0) & rising)
+    lift = (knee_lift_rise(rot, pos, off, idx, sides, targets, ground, reach, s, smooth, span, heel_up)
+            if s.knee_lift else None)
+    if lift is not None:
+        root[..., 2] += lift
+        pos, quat = forward_kinematics(off, root, rot)
     drop = np.zeros((u, frames))
     for j, side in enumerate(sides):
         over, dxy = excess(j, side)
         reachable = dxy < reach[j]  # a target too far ahead or behind is not fixed by lowering the pelvis
+        if rolling is not None:  # a pushing foot rolls over its toe rather than lower the pelvis
+            reachable &= ~rolling[j]
         drop = np.maximum(drop, np.where(carried & (carrying == j) & reachable, np.minimum(over, s.max_drop), 0.0))
     if np.any(drop > 0.0):
         drop = np.maximum(smooth_series(max_filter(drop, smooth, span), smooth, span), drop)
@@ -377,8 +415,9 @@ def clean_reference(clip, joint_offset, capsule_center, capsule_axis, capsule_ha
                                                     np.radians(s.roll_toe_max_deg))
                 d = np.where(candidate[..., None], new_target - pos[:, :, ankle], d)
         frac = reachable_fraction(v, d, reach[j], s.reach_closest)
+        moved = (drop > 0.0) | (lift is not None and lift > 0.0)
         targets[j] = (pos[:, :, idx[side]["ankle"]] + frac[..., None] * d,
-                      active | (drop > 0.0) if s.hold_swing_feet else active)
+                      active | moved if s.hold_swing_feet else active)
 
     # 6. Leg IK.
     for (target, active), side in zip(targets, sides):

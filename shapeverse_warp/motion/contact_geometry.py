@@ -149,6 +149,14 @@ def point_speed(x, fps, dims=2):
     return np.linalg.norm(np.gradient(x[..., :dims], axis=1) * fps, axis=-1)
 
 
+def speed_into(x, fps):
+    """Ground-plane speed into each frame (backward difference; the first frame's forward) (U, F, 3) -> (U, F)."""
+    if x.shape[1] < 2:
+        return np.zeros(x.shape[:2])
+    step = np.diff(x[..., :2], axis=1)
+    return np.linalg.norm(np.concatenate([step[:, :1], step], axis=1) * fps, axis=-1)
+
+
 def middle_cycle(x, loop, period):
     """The middle cycle of an unrolled per-frame array, the wrap frame appended."""
     if not loop:

@@ -9,7 +9,17 @@ import numpy as np
 
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
-from shapeverse_warp.motion.contact_geometry import X_AXIS, Z_AXIS, axis_angle, fade_out, middle_cycle, runs_of, unroll
+from shapeverse_warp.motion.contact_geometry import (
+    X_AXIS,
+    Z_AXIS,
+    axis_angle,
+    fade_out,
+    max_filter,
+    middle_cycle,
+    runs_of,
+    smooth_series,
+    unroll,
+)
 
 
 def _lean(v, axis):
@@ -208,6 +218,39 @@ def leg_reach(rot, off, knee, ankle, extend):
     crossed = (low <= straight) & (straight <= phi)
     best = np.where(crossed, straight, np.where(np.abs(low - straight) < np.abs(phi - straight), low, phi))
     return np.sqrt(np.maximum(e + 2.0 * (a * np.cos(best) + b * np.sin(best)), 0.0))
+
+
+def actor_rising(z, leg_scale, fps, speed):
+    """(U, F): the actor's joint height ``z`` (F,) [m], scaled to each body, rising faster than ``speed`` [m/s]."""
+    if z.shape[0] < 2 or not np.isfinite(z).all():
+        return np.zeros((np.size(leg_scale), z.shape[0]), dtype=bool)
+    return np.asarray(leg_scale, dtype=np.float64).reshape(-1, 1) * np.gradient(z)[None] * fps > speed
+
+
+def knee_lift_rise(rot, pos, off, idx, sides, targets, ground, reach, s, smooth, span, heel_up=None):
+    """Pelvis rise per frame (U, F) or None (:mod:`shapeverse_warp.motion.knee_lift`)."""
+    from shapeverse_warp.motion import knee_lift as kl
+
+    needs, slacks = [], []
+    for j, side in enumerate(sides):
+        target, active = targets[j]
+        knee, hip, ankle = idx[side]["knee"], pos[:, :, idx[side]["hip"]], pos[:, :, idx[side]["ankle"]]
+        e, a, b = _leg_terms(off, knee, idx[side]["ankle"])
+        phi = rm.quat_twist_angle(rot[:, :, knee], skeleton.joint_axes()[knee])
+        length = kl.min_length(e, a, b, phi, np.radians(s.knee_flex_deg))
+        raised = active & (target[..., 2] > ankle[..., 2])
+        needs.append(np.where(raised, kl.rise_needed(hip, target, length), 0.0))
+        spare = kl.slack(hip, target, reach[j])
+        if heel_up is not None:  # a foot on the ball of the foot rolls over its toe (roll_toe) for the rest
+            foot = np.linalg.norm(pos[:, :, idx[side]["toe"]] - ankle, axis=-1)
+            spare = np.where(heel_up[j], spare + foot * np.sin(np.radians(s.roll_toe_max_deg)), spare)
+        slacks.append(spare)
+    needs, slacks = np.stack(needs, -1), np.stack(slacks, -1)
+    lift = kl.pelvis_lift(needs, slacks, ground)
+    if not np.any(lift > 0.0):
+        return None
+    return np.minimum(smooth_series(max_filter(lift, smooth, span), smooth, span),
+                      np.where(ground & (needs <= 0.0), slacks, np.inf).min(-1).clip(0.0))
 
 
 def reachable_fraction(v, d, reach, closest_approach=True):
