@@ -36,6 +36,16 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(line.strip() for line in str(exc).splitlines() if line.strip()) or type(exc).__name__
 
 
+def _exit_with_error_line(exc: Exception) -> None:
+    """Print ``error: <line>`` and exit with 2 when ``exc`` reaches the user as one line (:func:`error_line`,
+    not with ``HYDRA_FULL_ERROR=1``); otherwise return, and the caller re-raises it."""
+    line = error_line(exc)
+    if line is None or _full_errors():
+        return
+    print(f"error: {line}", file=sys.stderr)
+    sys.exit(2)
+
+
 def guarded(func, *args, **kwargs):
     """Call ``func``; an exception that reaches the user (:func:`error_line`: a :class:`ShapeverseError`, an
     OSError, an omegaconf error, RecursionError, MemoryError, OverflowError) prints one ``error: ...`` line
@@ -53,11 +63,8 @@ def guarded(func, *args, **kwargs):
               "nothing was saved by this step", file=sys.stderr)
         sys.exit(exit_status(signum))
     except Exception as exc:
-        line = error_line(exc)
-        if line is None or _full_errors():
-            raise
-        print(f"error: {line}", file=sys.stderr)
-        sys.exit(2)
+        _exit_with_error_line(exc)
+        raise
 
 
 # ------------------------------------------------------------------------ exceptions -> one error line
@@ -359,11 +366,8 @@ def precheck(argv: list[str], config_dir: Path, purpose: str) -> None:
             check_fresh_evaluation(cfg)
         check_checkpoint_fits(cfg, purpose)
     except Exception as exc:
-        line = error_line(exc)
-        if line is None or _full_errors():
-            raise
-        print(f"error: {line}", file=sys.stderr)
-        sys.exit(2)
+        _exit_with_error_line(exc)
+        raise
     finally:
         from hydra.core.global_hydra import GlobalHydra
 
