@@ -349,15 +349,8 @@ class OnPolicyRunner:
 
     def initialize(self, path_or_spec: str | Path) -> Path:
         """Starts a new run from a trained policy (a fine-tune): network and observation statistics come
-        from the checkpoint; iteration, optimizer, RNG and env state stay fresh.
-
-        A checkpoint with fewer observations than this env is accepted when the extra observations are
-        appended at the end (e.g. θ in the θ-conditioned mode): their input weights start at zero and
-        their statistics at mean 0, variance 1, so the policy starts out acting exactly as the checkpoint.
-
-        Raises:
-            CheckpointError: unreadable file, another action size, or more observations than this env.
-        """
+        from the checkpoint; iteration, optimizer, RNG and env state stay fresh (:func:`checkpoints.initialize`
+        has the details: checkpoints with fewer observations, the errors)."""
         return checkpoints.initialize(self, path_or_spec)
 
     def resume(self, path_or_dir: str | Path) -> Path:
