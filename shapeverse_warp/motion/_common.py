@@ -7,6 +7,7 @@ import numpy as np
 from shapeverse_warp import maths as rm
 from shapeverse_warp.body import skeleton
 from shapeverse_warp.errors import MotionFormatError, as_given
+from shapeverse_warp.motion.clip import MotionClip
 
 UNIT_QUAT_TOLERANCE = 1.0e-2
 """Largest accepted | |q| - 1 | for quaternions read from files (stored with few decimals)."""
@@ -116,6 +117,14 @@ def check_clip_arrays(path, joint_rot: np.ndarray, root_pos: np.ndarray) -> None
     check_finite(path, "converted rotations", joint_rot)
     check_finite(path, "root position", root_pos)
     check_magnitude(path, "root position", root_pos, MAX_ROOT_M, "m")
+
+
+def converted_clip(path, name: str | None, fps: float, joint_rot: np.ndarray, root_pos: np.ndarray, loop: bool,
+                   **fields) -> MotionClip:
+    """The loaded clip (named ``name`` or after the file) once :func:`check_clip_arrays` passes; ``fields``
+    are the remaining :class:`MotionClip` fields (source, mapping, metadata)."""
+    check_clip_arrays(path, joint_rot, root_pos)
+    return MotionClip(name=name or path.stem, fps=fps, joint_rot=joint_rot, root_pos=root_pos, loop=loop, **fields)
 
 
 def check_finite(path, field: str, values: np.ndarray) -> None:

@@ -196,14 +196,9 @@ def load_amass(path, fps: float | None = None, name: str | None = None, unit=Non
                                        forward=axes["forward"])
     except ValueError as exc:
         raise _common.fail(path, "forward", str(exc).split(": ", 1)[1]) from None
-    _common.check_clip_arrays(path, rot, root)
     described = orient.describe_axes(how["rotation"])
-    clip = MotionClip(
-        name=name or path.stem,
-        fps=rate,
-        joint_rot=rot,
-        root_pos=root,
-        loop=False,
+    clip = _common.converted_clip(
+        path, name, rate, rot, root, False,
         source_leg_length=SMPL_MEAN_LEG_LENGTH,
         source_betas=betas,
         source_gender=gender,

@@ -277,19 +277,14 @@ def load_bvh(path, scale: float | None = None, name_map: dict[str, str] | None =
     except ValueError as exc:
         raise _common.fail(path, "forward", str(exc).split(": ", 1)[1]) from None
     rot, foot_pitch = orient.flatten_stance_feet(rot, root, fps, leg_m)
-    _common.check_clip_arrays(path, rot, root)
     total = rm.quat_mul(how["rotation"], to_ours)
     for b in mapping:
         source[:, b] = rm.quat_rotate(total, source[:, b].astype(np.float64)) * scale
     # The file axes that ended up as our up and forward, for `motion info`.
     axes = orient.describe_axes(rm.quat_mul(how["rotation"], to_ours))
     mapped = set(mapping.values())
-    return MotionClip(
-        name=name or path.stem,
-        fps=fps,
-        joint_rot=rot,
-        root_pos=root,
-        loop=False,
+    return _common.converted_clip(
+        path, name, fps, rot, root, False,
         source_leg_length=leg_m,
         source_format="bvh",
         mapped_joints=[joints[mapping[b]].name for b in sorted(mapping)],

@@ -217,13 +217,8 @@ def load_deepmimic(path, text: str | None = None, name: str | None = None) -> Mo
         root, rot = _common.resample_uniform(times, root, rot, fps)
     else:
         fps = _common.check_fps(path, "Frames[0][0] (dt)", 1.0 / dt[0]) if dt[0] > 0 else 30.0
-    _common.check_clip_arrays(path, rot, root)
-    return MotionClip(
-        name=name or path.stem,
-        fps=fps,
-        joint_rot=rot,
-        root_pos=root,
-        loop=loop,
+    return _common.converted_clip(
+        path, name, fps, rot, root, loop,
         source_leg_length=LEG_LENGTH,
         cycle_yaw=0.0,
         source_format="deepmimic",
