@@ -112,25 +112,35 @@ def rest_frame(path, joints, rest, mapping):
     return rm.quat_from_matrix(np.stack([forward, left, up], axis=1))
 
 
-def _bone(joints, rest, mapping, b):
-    """The file's rest bone of canonical body ``b`` (file units, file axes), or None."""
-    j = mapping[b]
-    child = {"spine3": "neck", "left_ankle": "left_toe", "right_ankle": "right_toe", "pelvis": None}.get(
-        skeleton.BODY_NAMES[b], "")
+def _bone_child(b):
+    """The canonical body that body ``b``'s bone points at (spine3: the neck, an ankle: its toe, else the only
+    child), or None (the pelvis, a hand, a body with several children)."""
+    child = {"spine3": "neck", "left_ankle": "left_toe", "right_ankle": "right_toe"}.get(skeleton.BODY_NAMES[b], "")
     if child == "":
         kids = skeleton.children(b)
         child = skeleton.BODY_NAMES[kids[0]] if len(kids) == 1 else None
+    return child
+
+
+def _file_bone(joints, j):
+    """File joint ``j``'s own bone (file units, its local frame): its only child's offset, else its end site's,
+    else None."""
+    if len(joints[j].children) == 1:
+        return joints[joints[j].children[0]].offset
+    return joints[j].end_offset
+
+
+def _bone(joints, rest, mapping, b):
+    """The file's rest bone of canonical body ``b`` (file units, file axes), or None."""
+    j = mapping[b]
+    child = _bone_child(b)
     if child is not None and skeleton.body_index(child) in mapping:
         bone = rest[mapping[skeleton.body_index(child)]] - rest[j]
     elif skeleton.BODY_NAMES[b] == "pelvis" or (child is not None and skeleton.children(b)):
         return None  # the mapped child is missing: its position is unknown
-    elif len(joints[j].children) == 1:
-        bone = joints[joints[j].children[0]].offset
-    elif joints[j].end_offset is not None:
-        bone = joints[j].end_offset
     else:
-        return None
-    return bone if np.linalg.norm(bone) > 1e-9 else None
+        bone = _file_bone(joints, j)
+    return bone if bone is not None and np.linalg.norm(bone) > 1e-9 else None
 
 
 def _nominal_bone_directions() -> np.ndarray:
@@ -306,16 +316,9 @@ def _pose_bone(joints, mapping, glob, pos, b, leg):
     """Body ``b``'s bone in its file joint's local frame from the motion (mean over frames), or None (no
     bone, or one shorter than 1 % of the leg: a joint at its child's place)."""
     j = mapping[b]
-    child = {"spine3": "neck", "left_ankle": "left_toe", "right_ankle": "right_toe"}.get(skeleton.BODY_NAMES[b], "")
-    if child == "":
-        kids = skeleton.children(b)
-        child = skeleton.BODY_NAMES[kids[0]] if len(kids) == 1 else None
+    child = _bone_child(b)
     if child is not None and skeleton.body_index(child) in mapping:
         bone = rm.quat_rotate_inv(glob[j], pos[mapping[skeleton.body_index(child)]] - pos[j]).mean(axis=0)
-    elif len(joints[j].children) == 1:
-        bone = joints[joints[j].children[0]].offset
-    elif joints[j].end_offset is not None:
-        bone = joints[j].end_offset
     else:
-        return None
-    return bone if np.linalg.norm(bone) > 0.01 * leg else None
+        bone = _file_bone(joints, j)
+    return bone if bone is not None and np.linalg.norm(bone) > 0.01 * leg else None
