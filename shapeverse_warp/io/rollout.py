@@ -9,8 +9,25 @@ import numpy as np
 from shapeverse_warp.body.character import BodyBatch
 
 
+class FrameCounts:
+    """``frame_count`` (T) and ``character_count`` (N) of a record whose per-frame arrays, shaped (T, N, ...),
+    include the one named by ``_counts_from``."""
+
+    _counts_from = "body_pos"
+
+    @property
+    def frame_count(self) -> int:
+        """Number of frames T."""
+        return getattr(self, self._counts_from).shape[0]
+
+    @property
+    def character_count(self) -> int:
+        """Number of characters N."""
+        return getattr(self, self._counts_from).shape[1]
+
+
 @dataclass
-class Rollout:
+class Rollout(FrameCounts):
     """Trajectories of N characters over T frames (policy rollout, or a retargeted reference alone).
 
     Attributes:
@@ -65,16 +82,6 @@ class Rollout:
         See :func:`termination_frames`.
         """
         return termination_frames(self.done, self.frame_count, self.character_count)
-
-    @property
-    def frame_count(self) -> int:
-        """Number of frames T."""
-        return self.body_pos.shape[0]
-
-    @property
-    def character_count(self) -> int:
-        """Number of characters N."""
-        return self.body_pos.shape[1]
 
     def select(self, index) -> Rollout:
         """The rollout of a subset of the characters (index: int array, slice or list), in that order."""

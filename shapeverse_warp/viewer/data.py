@@ -18,7 +18,7 @@ import numpy as np
 from shapeverse_warp.body.skeleton import BODY_COUNT, BODY_PARENTS
 from shapeverse_warp.colors import body_colors
 from shapeverse_warp.errors import ExportError
-from shapeverse_warp.io.rollout import Rollout
+from shapeverse_warp.io.rollout import FrameCounts, Rollout
 from shapeverse_warp.io.usd import capsule_local_frames, capsule_world_frames
 from shapeverse_warp.io.usd_read import read_stage_poses
 from shapeverse_warp.maths import quat_conj, quat_mul, quat_rotate
@@ -27,7 +27,7 @@ _AXES = ("X", "Y", "Z")
 
 
 @dataclass
-class ViewerData:
+class ViewerData(FrameCounts):
     """N characters over T frames as capsules in the simulated world, with what the viewer shows of them.
 
     Attributes:
@@ -70,16 +70,7 @@ class ViewerData:
     termination_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     done_recorded: bool = False
     reward_terms: dict = field(default_factory=dict)
-
-    @property
-    def frame_count(self) -> int:
-        """Number of frames T."""
-        return self.capsule_pos.shape[0]
-
-    @property
-    def character_count(self) -> int:
-        """Number of characters N."""
-        return self.capsule_pos.shape[1]
+    _counts_from = "capsule_pos"
 
     @property
     def colors(self) -> list[tuple[float, float, float]]:
