@@ -41,6 +41,20 @@ def _sided(left: dict[str, tuple[str, ...]]) -> dict[str, tuple[str, ...]]:
     return out
 
 
+# The CMU releases' pelvis, spine, neck and head (LowerBack, Spine, Spine1, Neck, Head).
+_CMU_SPINE = {
+    "pelvis": ("hips",), "spine1": ("lowerback",), "spine2": ("spine",), "spine3": ("spine1",),
+    "neck": ("neck",), "head": ("head",),
+}
+# Ubisoft LAFAN1's left side and middle (also Mixamo's, but for the toe).
+_LAFAN1 = {
+    "pelvis": ("hips",), "spine1": ("spine",), "spine2": ("spine1",), "spine3": ("spine2",),
+    "neck": ("neck",), "head": ("head",),
+    "left_hip": ("leftupleg",), "left_knee": ("leftleg",), "left_ankle": ("leftfoot",),
+    "left_toe": ("lefttoe",), "left_collar": ("leftshoulder",), "left_shoulder": ("leftarm",),
+    "left_elbow": ("leftforearm",), "left_wrist": ("lefthand",),
+}
+
 RIGS: dict[str, dict[str, tuple[str, ...]]] = {
     # SMPL / SMPL-H / SMPL-X joint names (AMASS exports, SMPL-to-BVH converters): L_Hip or left_hip.
     "smpl": _sided({
@@ -54,8 +68,7 @@ RIGS: dict[str, dict[str, tuple[str, ...]]] = {
     # CMU, MotionBuilder-friendly BVH release: Hips, LHipJoint, LeftUpLeg ... LowerBack, Spine, Spine1, Neck,
     # Neck1, Head, LeftShoulder (clavicle), LeftArm ...
     "cmu-motionbuilder": _sided({
-        "pelvis": ("hips",), "spine1": ("lowerback",), "spine2": ("spine",), "spine3": ("spine1",),
-        "neck": ("neck",), "head": ("head",),
+        **_CMU_SPINE,
         "left_hip": ("leftupleg",), "left_knee": ("leftleg",), "left_ankle": ("leftfoot",),
         "left_toe": ("lefttoebase",), "left_collar": ("leftshoulder",), "left_shoulder": ("leftarm",),
         "left_elbow": ("leftforearm",), "left_wrist": ("lefthand",),
@@ -63,29 +76,16 @@ RIGS: dict[str, dict[str, tuple[str, ...]]] = {
     # CMU, 3dsMax-friendly BVH release: LeftHip, LeftKnee, LeftAnkle, LeftToe, LeftCollar, LeftShoulder
     # (upper arm), LeftElbow, LeftWrist; spine as in the MotionBuilder release.
     "cmu-3dsmax": _sided({
-        "pelvis": ("hips",), "spine1": ("lowerback",), "spine2": ("spine",), "spine3": ("spine1",),
-        "neck": ("neck",), "head": ("head",),
+        **_CMU_SPINE,
         "left_hip": ("lefthip",), "left_knee": ("leftknee",), "left_ankle": ("leftankle",),
         "left_toe": ("lefttoe",), "left_collar": ("leftcollar",), "left_shoulder": ("leftshoulder",),
         "left_elbow": ("leftelbow",), "left_wrist": ("leftwrist",),
     }),
     # Ubisoft LAFAN1: Hips, LeftUpLeg, LeftLeg, LeftFoot, LeftToe, Spine, Spine1, Spine2, Neck, Head,
     # LeftShoulder (clavicle), LeftArm, LeftForeArm, LeftHand.
-    "lafan1": _sided({
-        "pelvis": ("hips",), "spine1": ("spine",), "spine2": ("spine1",), "spine3": ("spine2",),
-        "neck": ("neck",), "head": ("head",),
-        "left_hip": ("leftupleg",), "left_knee": ("leftleg",), "left_ankle": ("leftfoot",),
-        "left_toe": ("lefttoe",), "left_collar": ("leftshoulder",), "left_shoulder": ("leftarm",),
-        "left_elbow": ("leftforearm",), "left_wrist": ("lefthand",),
-    }),
+    "lafan1": _sided(_LAFAN1),
     # Mixamo (mixamorig: prefix, removed by normalize_name): as LAFAN1 with LeftToeBase.
-    "mixamo": _sided({
-        "pelvis": ("hips",), "spine1": ("spine",), "spine2": ("spine1",), "spine3": ("spine2",),
-        "neck": ("neck",), "head": ("head",),
-        "left_hip": ("leftupleg",), "left_knee": ("leftleg",), "left_ankle": ("leftfoot",),
-        "left_toe": ("lefttoebase",), "left_collar": ("leftshoulder",), "left_shoulder": ("leftarm",),
-        "left_elbow": ("leftforearm",), "left_wrist": ("lefthand",),
-    }),
+    "mixamo": _sided({**_LAFAN1, "left_toe": ("lefttoebase",)}),
     # DeepMimic humanoid3d joint names (root, chest, neck, right_hip ...): one chest joint for the spine,
     # the neck drives the head's parent; no toes, collars or wrist rotations.
     "deepmimic": _sided({
