@@ -34,7 +34,6 @@ import numpy as np
 from shapeverse_warp import maths
 from shapeverse_warp.body import skeleton
 
-PACES = ("time_warp", "stride")
 # Joints whose stride pivot is full extension (the rest pose), not their cycle mean.
 REST_PIVOT_JOINTS = ("left_knee", "right_knee")
 # A looping clip turning less than this per cycle [rad] counts as straight.
